@@ -1,0 +1,12 @@
+"""`echo-data`: dataset commands. Each command group lives in its own module and registers itself here."""
+from __future__ import annotations
+
+import typer
+
+from cli import data_store
+
+app = typer.Typer(help="ECHO datasets: generate, import, voxelize, cache teacher features, validate, inspect.",
+                  no_args_is_help=True, add_completion=False)
+
+for module in (data_store,):
+    module.register(app)

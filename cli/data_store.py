@@ -1,0 +1,73 @@
+"""`echo-data validate | info | view | reindex`."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from cli.common import user_errors
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def validate(root: Path = typer.Argument(..., help="dataset directory")) -> None:
+        """Check a dataset against format v1; one line per problem, exit 1 if any."""
+        from echo_data.store.validate import validate_dataset
+
+        problems = validate_dataset(root)
+        for problem in problems:
+            typer.echo(str(problem))
+        if problems:
+            typer.echo(f"{len(problems)} problem(s) in {root}", err=True)
+            raise typer.Exit(1)
+        typer.echo(f"ok: {root} is a valid format v1 dataset")
+
+    @app.command()
+    def info(root: Path = typer.Argument(..., help="dataset directory"),
+             as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table")) -> None:
+        """Episodes, frames, keysteps, events, duration and bytes, per task and EV."""
+        from echo_data.store.info import dataset_summary
+
+        with user_errors():
+            summary = dataset_summary(root)
+        if as_json:
+            typer.echo(json.dumps(summary, indent=2))
+            return
+        typer.echo(f"{summary['path']}  {summary['format']}  rgb {summary['rgb_size']}  events {summary['event_size']}  "
+                   f"{summary['shards']} shards  {summary['bytes'] / 2**20:.1f} MiB  stages: {', '.join(summary['stages']) or 'none'}")
+        header = f"{'task':<12}{'ev':>6}{'episodes':>10}{'frames':>9}{'keysteps':>10}{'events':>12}{'seconds':>9}"
+        typer.echo(header)
+        for g in summary["groups"] + [{"task": "total", "ev": float("nan"), **summary}]:
+            ev = "" if g["task"] == "total" else f"{g['ev']:g}"
+            typer.echo(f"{g['task']:<12}{ev:>6}{g['episodes']:>10}{g['frames']:>9}{g['keysteps']:>10}{g['events']:>12}{g['duration_s']:>9.1f}")
+
+    @app.command()
+    def view(root: Path = typer.Argument(..., help="dataset directory"),
+             episode: int = typer.Option(0, "--episode", help="episode id"),
+             out: Path = typer.Option(Path("episode.png"), "--out", help="FILE.png (contact sheet) or FILE.mp4 (video)"),
+             scale: int = typer.Option(2, "--scale", min=1, max=8, help="pixel zoom")) -> None:
+        """Contact sheet: the RGB frame at each keystep beside the keystep's events (red ON, blue OFF)."""
+        from echo_data.store import Dataset
+        from echo_data.viz import contact_sheet, episode_video, write_png
+
+        if out.suffix.lower() not in (".png", ".mp4"):
+            raise typer.BadParameter(f"{out}: use a .png or .mp4 file name", param_hint="--out")
+        with user_errors():
+            ep = Dataset(root).episode(episode)
+            if out.suffix.lower() == ".mp4":
+                episode_video(ep, out, scale=scale)
+            else:
+                write_png(contact_sheet(ep, scale=scale), out)
+        typer.echo(f"wrote {out} (episode {episode}, {ep.num_keysteps} keysteps, {ep.num_frames} frames)")
+
+    @app.command()
+    def reindex(root: Path = typer.Argument(..., help="dataset directory")) -> None:
+        """Rebuild episodes.parquet from the shards."""
+        from echo_data.store import Dataset
+        from echo_data.store.writer import rebuild_episodes_table
+
+        with user_errors():
+            Dataset(root)
+            path = rebuild_episodes_table(root)
+        typer.echo(f"wrote {path}")

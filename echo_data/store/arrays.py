@@ -1,0 +1,112 @@
+"""zarr v3 arrays of a shard: created raw (no compression) and read back by memory-mapping their chunk files.
+
+Raw chunks cost disk space but make a random frame or event-window read a memcpy, at the speed of a plain
+memmap (bench/store.py); zarr's own per-call overhead is ~100x a 50 kB frame copy. Any zarr v3 reader
+opens the arrays; arrays re-encoded with compression are still read, through zarr.
+"""
+from __future__ import annotations
+
+import json
+import os
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+import zarr
+
+_RAW_CODECS = ({"name": "bytes", "configuration": {"endian": "little"}},)
+
+# Each memory map holds a file descriptor: keep the most recently used ones, process-wide.
+_MAX_OPEN_MAPS = 256
+_open_maps: OrderedDict[str, np.ndarray] = OrderedDict()
+
+
+def _map_chunk(file: str, dtype: np.dtype, shape: tuple) -> np.ndarray:
+    m = _open_maps.get(file)
+    if m is not None:
+        _open_maps.move_to_end(file)
+        return m
+    if os.path.exists(file):
+        m = np.memmap(file, dtype=dtype, mode="r", shape=shape)
+    else:  # chunk never written: all fill value
+        m = np.zeros(shape, dtype)
+    _open_maps[file] = m
+    if len(_open_maps) > _MAX_OPEN_MAPS:
+        _open_maps.popitem(last=False)
+    return m
+
+
+def create_array(group: zarr.Group, name: str, data: np.ndarray, chunk_rows: int, attributes: dict | None = None) -> None:
+    """Write `data` as array `name` of `group`, chunked `chunk_rows` along axis 0 and whole along the others."""
+    chunks = (max(1, min(chunk_rows, data.shape[0] or 1)),) + tuple(data.shape[1:])
+    arr = group.create_array(
+        name, shape=data.shape, dtype=data.dtype, chunks=chunks, compressors=None, filters=None,
+        fill_value=0, config={"write_empty_chunks": True}, attributes=attributes or {},
+    )
+    if data.size:
+        arr[...] = data
+
+
+class RowArray:
+    """Read-only view of one zarr v3 array, sliced along axis 0: `a[i]`, `a[i:j]`, `len(a)`, `a.shape`, `a.dtype`.
+
+    Raw little-endian chunks are memory-mapped one file per chunk; anything else falls back to zarr.
+    """
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        meta = json.loads((self.path / "zarr.json").read_text())
+        self.shape = tuple(meta["shape"])
+        self.dtype = np.dtype(meta["data_type"]).newbyteorder("<")
+        self.attrs = meta.get("attributes", {})
+        self._chunk = tuple(meta["chunk_grid"]["configuration"]["chunk_shape"])
+        encoding = meta["chunk_key_encoding"]
+        sep = encoding.get("configuration", {}).get("separator", "/" if encoding["name"] == "default" else ".")
+        self._prefix = "c" + sep if encoding["name"] == "default" else ""
+        self._sep = sep
+        raw = tuple(meta["codecs"]) == _RAW_CODECS and self._chunk[1:] == self.shape[1:]
+        self._zarr = None if raw else zarr.open_array(str(self.path), mode="r")
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def _chunk_map(self, index: int) -> np.ndarray:
+        key = self._prefix + self._sep.join([str(index)] + ["0"] * (len(self.shape) - 1))
+        return _map_chunk(str(self.path / key), self.dtype, self._chunk)
+
+    def __getitem__(self, key) -> np.ndarray:
+        if isinstance(key, (int, np.integer)):
+            i = int(key) + (self.shape[0] if key < 0 else 0)
+            if not 0 <= i < self.shape[0]:
+                raise IndexError(f"{self.path}: row {key} outside 0..{self.shape[0] - 1}")
+            return self[i:i + 1][0]
+        if not isinstance(key, slice) or key.step not in (None, 1):
+            raise TypeError("RowArray supports an integer or a contiguous slice along axis 0")
+        start, stop, _ = key.indices(self.shape[0])
+        stop = max(start, stop)
+        if self._zarr is not None:
+            return np.asarray(self._zarr[start:stop])
+        rows = self._chunk[0]
+        out = np.empty((stop - start,) + self.shape[1:], self.dtype)
+        pos = start
+        while pos < stop:
+            c, offset = divmod(pos, rows)
+            n = min(rows - offset, stop - pos)
+            out[pos - start: pos - start + n] = self._chunk_map(c)[offset: offset + n]
+            pos += n
+        return out
+
+    def read(self) -> np.ndarray:
+        return self[0: self.shape[0]]
+
+
+def array_names(zarr_root: Path) -> list[str]:
+    """Paths (like 'events/t') of every array under a zarr v3 hierarchy on disk, sorted; temp names skipped."""
+    names = []
+    for meta in sorted(Path(zarr_root).rglob("zarr.json")):
+        rel = meta.parent.relative_to(zarr_root)
+        if any(part.startswith(".") for part in rel.parts):
+            continue
+        if json.loads(meta.read_text()).get("node_type") == "array":
+            names.append(rel.as_posix())
+    return names

@@ -1,0 +1,100 @@
+"""dataset.json: format name and version, creation config, sensor sizes and stage records."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import socket
+from pathlib import Path
+
+from echo_data.store.errors import DatasetError
+from echo_data.store.layout import DATASET_JSON, FORMAT_NAME, FORMAT_VERSION
+
+DATASET_JSON_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "$id": "echo-dataset/v1/dataset.json",
+    "title": "ECHO dataset description (format v1)",
+    "type": "object",
+    "required": ["format", "version", "config", "config_hash", "rgb_size", "event_size", "episodes_per_shard", "stages"],
+    "properties": {
+        "format": {"const": FORMAT_NAME},
+        "version": {"type": "integer"},
+        "config": {"type": "object", "description": "creation config: task, ev, sensor, sim, seeds, source"},
+        "config_hash": {"type": "string", "description": "sha256 of the canonical JSON of config, first 16 hex"},
+        "rgb_size": {"type": "array", "items": {"type": "integer", "minimum": 1}, "minItems": 2, "maxItems": 2,
+                     "description": "[height, width] of rgb frames, pixels"},
+        "event_size": {"type": "array", "items": {"type": "integer", "minimum": 1}, "minItems": 2, "maxItems": 2,
+                       "description": "[height, width] of the event sensor, pixels"},
+        "episodes_per_shard": {"type": "integer", "minimum": 1},
+        "stages": {
+            "type": "object",
+            "description": "one record per stage that added arrays to the shards",
+            "additionalProperties": {
+                "type": "object",
+                "required": ["params", "params_hash", "arrays"],
+                "properties": {
+                    "params": {"type": "object"},
+                    "params_hash": {"type": "string"},
+                    "arrays": {"type": "object", "additionalProperties": {"enum": ["keysteps", "frames"]},
+                               "description": "array path -> the table its rows follow"},
+                },
+            },
+        },
+    },
+}
+
+
+def params_hash(params: dict) -> str:
+    """Short stable hash of a JSON-serialisable dict (key order does not matter)."""
+    canonical = json.dumps(params, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write via a temp file in the same directory and rename, so readers never see half a file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{socket.gethostname()}-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def read_dataset_json(root: Path) -> dict:
+    """Parse and check root/dataset.json: JSON Schema, format name and version."""
+    import jsonschema
+
+    path = Path(root) / DATASET_JSON
+    if not Path(root).is_dir():
+        raise DatasetError(root, "no such dataset directory", "check the path, or create it with `echo-data generate`")
+    if not path.is_file():
+        raise DatasetError(path, "missing", "not an ECHO dataset; create one with `echo-data generate` or `echo-data import-mcap`")
+    try:
+        meta = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(path, f"not valid JSON ({exc})", "restore it from the shards' shard.json or regenerate")
+    if isinstance(meta, dict) and meta.get("format") == FORMAT_NAME and meta.get("version") != FORMAT_VERSION:
+        raise DatasetError(path, f"format version {meta.get('version')!r}, this toolkit reads version {FORMAT_VERSION}",
+                           "convert it or use the toolkit release that wrote it")
+    try:
+        jsonschema.validate(meta, DATASET_JSON_SCHEMA)
+    except jsonschema.ValidationError as exc:
+        where = "/".join(str(p) for p in exc.absolute_path) or "top level"
+        raise DatasetError(path, f"does not match the format v1 schema at {where}: {exc.message}",
+                           "see schemas/dataset.schema.json")
+    return meta
+
+
+def write_dataset_json(root: Path, meta: dict) -> None:
+    atomic_write_text(Path(root) / DATASET_JSON, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+
+
+def new_dataset_meta(config: dict, rgb_size, event_size, episodes_per_shard: int) -> dict:
+    return {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "config": config,
+        "config_hash": params_hash(config),
+        "rgb_size": [int(v) for v in rgb_size],
+        "event_size": [int(v) for v in event_size],
+        "episodes_per_shard": int(episodes_per_shard),
+        "stages": {},
+    }

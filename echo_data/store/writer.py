@@ -1,0 +1,204 @@
+"""Writing a dataset: dataset.json once, then whole shards built under a temporary name and renamed into place."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import socket
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import zarr
+
+from echo_data.store import layout
+from echo_data.store.arrays import create_array
+from echo_data.store.episode import Episode
+from echo_data.store.errors import DatasetError
+from echo_data.store.metadata import atomic_write_text, new_dataset_meta, read_dataset_json
+from echo_data.store.tables import EPISODES_SCHEMA, keysteps_table, steps_table
+
+_TMP_PREFIX = ".tmp-"
+_TMP_NAME = re.compile(r"^\.tmp-shard-\d+-(?P<host>.+)-(?P<pid>\d+)$")
+
+
+class DatasetWriter:
+    """Adds episodes to the dataset at `root`, one shard at a time; safe to run from several processes at once.
+
+    Episode id e lives in shard e // episodes_per_shard. A shard directory exists only once it is complete, so a
+    killed run leaves nothing half-written visible and a rerun writes exactly the shards still missing.
+    """
+
+    def __init__(self, root: Path | str, config: dict, rgb_size: tuple[int, int], event_size: tuple[int, int],
+                 episodes_per_shard: int = 1):
+        self.root = Path(root)
+        layout.shards_dir(self.root).mkdir(parents=True, exist_ok=True)
+        self.meta = self._create_or_check(new_dataset_meta(config, rgb_size, event_size, episodes_per_shard))
+        self.episodes_per_shard = self.meta["episodes_per_shard"]
+        self._remove_dead_temp_shards()
+
+    def _create_or_check(self, wanted: dict) -> dict:
+        path = self.root / layout.DATASET_JSON
+        if not path.exists():
+            tmp = path.with_name(f".{path.name}.tmp-{socket.gethostname()}-{os.getpid()}")
+            tmp.write_text(json.dumps(wanted, indent=2, sort_keys=True) + "\n")
+            try:
+                os.link(tmp, path)  # fails if another process created it first
+            except FileExistsError:
+                pass
+            finally:
+                tmp.unlink()
+        meta = read_dataset_json(self.root)
+        keys = ("config_hash", "rgb_size", "event_size", "episodes_per_shard")
+        differ = [k for k in keys if meta[k] != wanted[k]]
+        if differ:
+            changed = sorted(k for k in set(meta["config"]) | set(wanted["config"])
+                             if meta["config"].get(k) != wanted["config"].get(k))
+            what = ", ".join(changed) if changed else ", ".join(differ)
+            raise DatasetError(path, f"the dataset was made with other settings ({what} differ)",
+                               "rerun with the same flags to resume it, or choose another --out")
+        return meta
+
+    def _remove_dead_temp_shards(self) -> None:
+        """Delete temp shards left by killed writers on this host (live writers' temp shards are kept)."""
+        host = socket.gethostname()
+        for tmp in layout.shards_dir(self.root).glob(_TMP_PREFIX + "*"):
+            match = _TMP_NAME.match(tmp.name)
+            if match and match["host"] == host and not _pid_alive(int(match["pid"])):
+                shutil.rmtree(tmp, ignore_errors=True)
+
+    def shard_of(self, episode_id: int) -> int:
+        return episode_id // self.episodes_per_shard
+
+    def pending(self, episode_ids: list[int]) -> list[int]:
+        """The ids among `episode_ids` whose shard is not in place yet."""
+        return [e for e in episode_ids if not layout.shard_path(self.root, self.shard_of(e)).exists()]
+
+    def write_shard(self, episodes: list[Episode]) -> Path:
+        """Write the episodes of one shard atomically and return its path (existing shards are left untouched)."""
+        episodes = sorted(episodes, key=lambda e: e.episode)
+        index = self.shard_of(episodes[0].episode)
+        if any(self.shard_of(e.episode) != index for e in episodes):
+            raise ValueError(f"episodes {[e.episode for e in episodes]} do not all belong to shard {index}")
+        final = layout.shard_path(self.root, index)
+        if final.exists():
+            return final
+        tmp = final.with_name(f"{_TMP_PREFIX}{final.name}-{socket.gethostname()}-{os.getpid()}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        try:
+            self._build_shard(tmp, episodes)
+            os.rename(tmp, final)
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if not final.exists():
+                raise
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return final
+
+    def _build_shard(self, path: Path, episodes: list[Episode]) -> None:
+        for ep in episodes:
+            check_episode(ep, tuple(self.meta["rgb_size"]), tuple(self.meta["event_size"]))
+        events = [ep.events.typed() for ep in episodes]
+        offsets, steps, keysteps, rows = [], [], [], []
+        frame_base = keystep_base = event_base = 0
+        for ep, ev in zip(episodes, events):
+            local = np.append(np.searchsorted(ev.t, ep.t_us, side="left"), len(ev)).astype(np.int64)
+            offsets.append(local[:-1] + event_base)
+            steps.append(steps_table(ep))
+            keysteps.append(keysteps_table(ep, local))
+            rows.append(episode_row(ep, layout.shard_name(self.shard_of(ep.episode)), frame_base, keystep_base, event_base))
+            frame_base += ep.num_frames
+            keystep_base += ep.num_keysteps
+            event_base += len(ev)
+        offsets.append(np.array([event_base], np.int64))
+        all_events = type(events[0]).concatenate(events)
+
+        group = zarr.open_group(str(path / layout.ARRAYS_ZARR), mode="w", zarr_format=3)
+        create_array(group, layout.RGB, np.concatenate([ep.rgb for ep in episodes]), layout.RGB_CHUNK_FRAMES)
+        for name, values in zip((layout.EVENTS_T, layout.EVENTS_X, layout.EVENTS_Y, layout.EVENTS_P),
+                                (all_events.t, all_events.x, all_events.y, all_events.p)):
+            create_array(group, name, values, layout.EVENT_CHUNK)
+        create_array(group, layout.FRAME_EVENT_OFFSETS, np.concatenate(offsets), layout.EVENT_CHUNK)
+
+        pq.write_table(pa.concat_tables(steps), path / layout.STEPS_PARQUET)
+        pq.write_table(pa.concat_tables(keysteps), path / layout.KEYSTEPS_PARQUET)
+        pq.write_table(pa.Table.from_pylist(rows, schema=EPISODES_SCHEMA), path / layout.SHARD_EPISODES_PARQUET)
+        shard_meta = {
+            "format": layout.FORMAT_NAME, "version": layout.FORMAT_VERSION,
+            "config_hash": self.meta["config_hash"], "episodes": [ep.episode for ep in episodes],
+            "num_frames": frame_base, "num_keysteps": keystep_base, "num_events": event_base,
+        }
+        (path / layout.SHARD_JSON).write_text(json.dumps(shard_meta, indent=2) + "\n")
+
+    def finish(self) -> Path:
+        """Rebuild root/episodes.parquet from the shards in place."""
+        return rebuild_episodes_table(self.root)
+
+
+def episode_row(ep: Episode, shard: str, frame_start: int, keystep_start: int, event_start: int) -> dict:
+    interval = int(np.median(np.diff(ep.t_us))) if ep.num_frames > 1 else 0
+    return {
+        "episode": ep.episode, "shard": shard, "task": ep.task, "instruction": ep.instruction, "ev": float(ep.ev),
+        "seed": int(ep.seed), "success": bool(ep.success), "attempts": int(ep.attempts), "source": ep.source,
+        "num_frames": ep.num_frames, "num_keysteps": ep.num_keysteps, "num_events": len(ep.events),
+        "duration_us": int(ep.t_us[-1] - ep.t_us[0]) + interval,
+        "frame_start": frame_start, "keystep_start": keystep_start, "event_start": event_start,
+    }
+
+
+def check_episode(ep: Episode, rgb_size: tuple[int, int], event_size: tuple[int, int]) -> None:
+    """Raise ValueError naming the first field of `ep` that does not fit format v1."""
+    f, k = ep.num_frames, ep.num_keysteps
+    name = f"episode {ep.episode}"
+    if f < 1 or ep.rgb.shape != (f,) + tuple(rgb_size) + (3,) or ep.rgb.dtype != np.uint8:
+        raise ValueError(f"{name}: rgb must be ({f}, {rgb_size[0]}, {rgb_size[1]}, 3) uint8, got {ep.rgb.shape} {ep.rgb.dtype}")
+    if np.any(np.diff(ep.t_us) <= 0):
+        raise ValueError(f"{name}: frame times t_us must be strictly increasing")
+    for field, width in (("eef_pos", 3), ("eef_quat", 4)):
+        if getattr(ep, field).shape != (f, width):
+            raise ValueError(f"{name}: {field} must be ({f}, {width})")
+    if ep.gripper.shape != (f,) or ep.joints.ndim != 2 or len(ep.joints) != f or ep.action.ndim != 2 or len(ep.action) != f:
+        raise ValueError(f"{name}: gripper (F,), joints (F, J) and action (F, A) must have F = {f} rows")
+    frames = np.asarray(ep.keystep_frame)
+    if k < 1 or frames[0] != 0 or np.any(np.diff(frames) <= 0) or frames[-1] >= f:
+        raise ValueError(f"{name}: keystep_frame must start at 0, increase strictly and stay below {f}")
+    if ep.keystep_target_pos.shape != (k, 3) or ep.keystep_target_quat.shape != (k, 4) or ep.keystep_gripper.shape != (k,):
+        raise ValueError(f"{name}: keystep targets must be (K, 3), (K, 4) and (K,) with K = {k}")
+    ev = ep.events
+    if len(ev):
+        if np.any(np.diff(ev.t) < 0):
+            raise ValueError(f"{name}: events must be sorted by t")
+        if ev.t[0] < ep.t_us[0]:
+            raise ValueError(f"{name}: events start before the first frame")
+        if ev.x.max() >= event_size[1] or ev.y.max() >= event_size[0]:
+            raise ValueError(f"{name}: event coordinates outside the {event_size[1]}x{event_size[0]} sensor")
+        if not np.all(np.abs(ev.p.astype(np.int16)) == 1):
+            raise ValueError(f"{name}: event polarity must be +1 or -1")
+
+
+def rebuild_episodes_table(root: Path) -> Path:
+    """Concatenate every shard's episodes.parquet into root/episodes.parquet, sorted by episode id."""
+    root = Path(root)
+    tables = [pq.read_table(s / layout.SHARD_EPISODES_PARQUET) for s in sorted(layout.shards_dir(root).glob("shard-*"))]
+    table = pa.concat_tables(tables) if tables else EPISODES_SCHEMA.empty_table()
+    table = table.sort_by("episode")
+    out = root / layout.EPISODES_PARQUET
+    tmp = out.with_name(f".{out.name}.tmp-{socket.gethostname()}-{os.getpid()}")
+    pq.write_table(table, tmp)
+    os.replace(tmp, out)
+    return out
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
