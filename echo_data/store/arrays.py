@@ -14,10 +14,9 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-_RAW_CODECS = ({"name": "bytes", "configuration": {"endian": "little"}},)
 
 # Each memory map holds a file descriptor: keep the most recently used ones, process-wide.
-_MAX_OPEN_MAPS = 256
+_MAX_OPEN_MAPS = 4096
 _open_maps: OrderedDict[str, np.ndarray] = OrderedDict()
 
 
@@ -34,6 +33,14 @@ def _map_chunk(file: str, dtype: np.dtype, shape: tuple) -> np.ndarray:
     if len(_open_maps) > _MAX_OPEN_MAPS:
         _open_maps.popitem(last=False)
     return m
+
+
+def _is_raw(codecs: list[dict], dtype: np.dtype) -> bool:
+    """True when chunks are stored as plain little-endian bytes (the bytes codec alone)."""
+    if len(codecs) != 1 or codecs[0]["name"] != "bytes":
+        return False
+    endian = codecs[0].get("configuration", {}).get("endian")
+    return endian == "little" or (endian is None and dtype.itemsize == 1)
 
 
 def create_array(group: zarr.Group, name: str, data: np.ndarray, chunk_rows: int, attributes: dict | None = None) -> None:
@@ -63,23 +70,27 @@ class RowArray:
         encoding = meta["chunk_key_encoding"]
         sep = encoding.get("configuration", {}).get("separator", "/" if encoding["name"] == "default" else ".")
         self._prefix = "c" + sep if encoding["name"] == "default" else ""
-        self._sep = sep
-        raw = tuple(meta["codecs"]) == _RAW_CODECS and self._chunk[1:] == self.shape[1:]
+        raw = _is_raw(meta["codecs"], self.dtype) and self._chunk[1:] == self.shape[1:]
         self._zarr = None if raw else zarr.open_array(str(self.path), mode="r")
+        tail = sep.join(["0"] * (len(self.shape) - 1))
+        n_chunks = -(-self.shape[0] // self._chunk[0]) if self.shape else 0
+        self._files = [str(self.path / (self._prefix + sep.join(filter(None, [str(i), tail])))) for i in range(n_chunks)]
 
     def __len__(self) -> int:
         return self.shape[0]
 
     def _chunk_map(self, index: int) -> np.ndarray:
-        key = self._prefix + self._sep.join([str(index)] + ["0"] * (len(self.shape) - 1))
-        return _map_chunk(str(self.path / key), self.dtype, self._chunk)
+        return _map_chunk(self._files[index], self.dtype, self._chunk)
 
     def __getitem__(self, key) -> np.ndarray:
         if isinstance(key, (int, np.integer)):
             i = int(key) + (self.shape[0] if key < 0 else 0)
             if not 0 <= i < self.shape[0]:
                 raise IndexError(f"{self.path}: row {key} outside 0..{self.shape[0] - 1}")
-            return self[i:i + 1][0]
+            if self._zarr is not None:
+                return np.asarray(self._zarr[i])
+            c, offset = divmod(i, self._chunk[0])
+            return np.array(self._chunk_map(c)[offset])
         if not isinstance(key, slice) or key.step not in (None, 1):
             raise TypeError("RowArray supports an integer or a contiguous slice along axis 0")
         start, stop, _ = key.indices(self.shape[0])

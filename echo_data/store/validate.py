@@ -34,16 +34,19 @@ def validate_dataset(root: Path | str) -> list[Problem]:
     problems: list[Problem] = []
     seen: dict[int, str] = {}
     tables = []
+    all_readable = True
     for path in sorted(layout.shards_dir(root).glob("shard-*")):
         shard_problems, episodes = _check_shard(Shard(path), meta)
         problems += shard_problems
+        all_readable &= episodes is not None
         if episodes is not None:
             tables.append(episodes)
             for eid in episodes.column("episode").to_pylist():
                 if eid in seen:
                     problems.append(Problem(path, f"episode {eid} is also stored in {seen[eid]}"))
                 seen[eid] = path.name
-    problems += _check_episodes_table(root, tables)
+    if all_readable:  # the index can only be compared with shards that could be read
+        problems += _check_episodes_table(root, tables)
     return problems
 
 

@@ -1,6 +1,7 @@
 """Writing a dataset: dataset.json once, then whole shards built under a temporary name and renamed into place."""
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import re
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import zarr
 
@@ -91,6 +93,7 @@ class DatasetWriter:
         try:
             self._build_shard(tmp, episodes)
             os.rename(tmp, final)
+            add_to_episodes_table(self.root, final)
         except OSError:
             shutil.rmtree(tmp, ignore_errors=True)
             if not final.exists():
@@ -136,7 +139,7 @@ class DatasetWriter:
         (path / layout.SHARD_JSON).write_text(json.dumps(shard_meta, indent=2) + "\n")
 
     def finish(self) -> Path:
-        """Rebuild root/episodes.parquet from the shards in place."""
+        """Rebuild root/episodes.parquet from all shards in place (also those written on other hosts)."""
         return rebuild_episodes_table(self.root)
 
 
@@ -181,16 +184,34 @@ def check_episode(ep: Episode, rgb_size: tuple[int, int], event_size: tuple[int,
             raise ValueError(f"{name}: event polarity must be +1 or -1")
 
 
+def _write_table_atomic(table: pa.Table, out: Path) -> None:
+    tmp = out.with_name(f".{out.name}.tmp-{socket.gethostname()}-{os.getpid()}")
+    pq.write_table(table, tmp)
+    os.replace(tmp, out)
+
+
+def add_to_episodes_table(root: Path, shard: Path) -> None:
+    """Merge one finished shard's rows into root/episodes.parquet, under a lock shared by this host's writers."""
+    out = Path(root) / layout.EPISODES_PARQUET
+    with open(Path(root) / ".episodes.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        new = pq.read_table(shard / layout.SHARD_EPISODES_PARQUET)
+        if out.exists():
+            old = pq.read_table(out)
+            old = old.filter(pc.invert(pc.is_in(old.column("shard"), value_set=pa.array([shard.name]))))
+            new = pa.concat_tables([old, new])
+        _write_table_atomic(new.sort_by("episode"), out)
+
+
 def rebuild_episodes_table(root: Path) -> Path:
     """Concatenate every shard's episodes.parquet into root/episodes.parquet, sorted by episode id."""
     root = Path(root)
     tables = [pq.read_table(s / layout.SHARD_EPISODES_PARQUET) for s in sorted(layout.shards_dir(root).glob("shard-*"))]
     table = pa.concat_tables(tables) if tables else EPISODES_SCHEMA.empty_table()
-    table = table.sort_by("episode")
     out = root / layout.EPISODES_PARQUET
-    tmp = out.with_name(f".{out.name}.tmp-{socket.gethostname()}-{os.getpid()}")
-    pq.write_table(table, tmp)
-    os.replace(tmp, out)
+    with open(root / ".episodes.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        _write_table_atomic(table.sort_by("episode"), out)
     return out
 
 

@@ -1,0 +1,106 @@
+"""Format v1 store vs a plain numpy memmap over the same bytes, in the same run.
+
+Prints episode write MB/s, random event-window reads/s (~100k events each) and random RGB frame reads/s for both,
+and their ratio (ours / memmap). Usage: python bench/store.py [--episodes 6] [--frames 200] [--events 2000000]
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from echo_data.store import Dataset, DatasetWriter, Episode, EventArrays
+
+
+def random_episode(eid: int, frames: int, n_events: int, size: int, rng: np.random.Generator) -> Episode:
+    t_us = np.arange(frames, dtype=np.int64) * 50_000
+    t = np.sort(rng.integers(0, frames * 50_000, n_events))
+    events = EventArrays(t, rng.integers(0, size, n_events).astype(np.uint16),
+                         rng.integers(0, size, n_events).astype(np.uint16), rng.choice(np.array([-1, 1], np.int8), n_events))
+    z = lambda *s: np.zeros(s, np.float32)  # noqa: E731
+    k = np.array([0, frames // 2, frames - 1])
+    return Episode(eid, "bench", "bench", 0.0, eid, True, t_us, rng.integers(0, 256, (frames, size, size, 3), dtype=np.uint8),
+                   z(frames, 3), z(frames, 4), z(frames), z(frames, 7), z(frames, 7), k, z(3, 3), z(3, 4), z(3), events)
+
+
+def write_memmap(root: Path, ep: Episode) -> dict[str, np.memmap]:
+    offsets = np.append(np.searchsorted(ep.events.t, ep.t_us), len(ep.events)).astype(np.int64)
+    out = {}
+    for name, data in (("rgb", ep.rgb), ("t", ep.events.t), ("x", ep.events.x), ("y", ep.events.y),
+                       ("p", ep.events.p), ("offsets", offsets)):
+        mm = np.lib.format.open_memmap(root / f"{ep.episode}_{name}.npy", mode="w+", dtype=data.dtype, shape=data.shape)
+        mm[:] = data
+        mm.flush()
+        out[name] = mm
+    return out
+
+
+def timed(fn, n: int) -> float:
+    start = time.perf_counter()
+    for i in range(n):
+        fn(i)
+    return n / (time.perf_counter() - start)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=6)
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--events", type=int, default=2_000_000)
+    ap.add_argument("--size", type=int, default=128)
+    ap.add_argument("--reads", type=int, default=2000)
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    episodes = [random_episode(e, args.frames, args.events, args.size, rng) for e in range(args.episodes)]
+    nbytes = sum(ep.rgb.nbytes + len(ep.events) * 13 for ep in episodes)
+    work = Path(tempfile.mkdtemp(prefix="echo-bench-store-"))
+    try:
+        start = time.perf_counter()
+        writer = DatasetWriter(work / "ds", {"bench": 1}, (args.size, args.size), (args.size, args.size))
+        for ep in episodes:
+            writer.write_shard([ep])
+        ours_write = nbytes / 2**20 / (time.perf_counter() - start)
+        (work / "mm").mkdir()
+        start = time.perf_counter()
+        maps = [write_memmap(work / "mm", ep) for ep in episodes]
+        base_write = nbytes / 2**20 / (time.perf_counter() - start)
+
+        ds = Dataset(work / "ds")
+        readers = [ds.episode(e) for e in range(args.episodes)]
+        span = int(100_000 / args.events * args.frames * 50_000)  # ~100k events per window
+        picks = [(int(rng.integers(args.episodes)), int(rng.integers(0, args.frames * 50_000 - span))) for _ in range(args.reads)]
+        frames = [(int(rng.integers(args.episodes)), int(rng.integers(args.frames))) for _ in range(args.reads * 5)]
+
+        def ours_window(i):
+            e, t0 = picks[i]
+            return readers[e].events(t0, t0 + span)
+
+        def base_window(i):
+            e, t0 = picks[i]
+            m = maps[e]
+            a, b = np.searchsorted(m["t"], [t0, t0 + span])
+            return [np.array(m[k][a:b]) for k in "txyp"]
+
+        ours_win, base_win = timed(ours_window, args.reads), timed(base_window, args.reads)
+        assert all(np.array_equal(ours_window(i).x, base_window(i)[1]) for i in range(20))
+        ours_frame = timed(lambda i: readers[frames[i][0]].frame(frames[i][1]), len(frames))
+        base_frame = timed(lambda i: np.array(maps[frames[i][0]]["rgb"][frames[i][1]]), len(frames))
+        window_events = np.mean([len(ours_window(i)) for i in range(50)])
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+    print(f"{args.episodes} episodes x {args.frames} frames {args.size}x{args.size}, {args.events} events each "
+          f"({nbytes / 2**20:.0f} MiB); windows of ~{window_events:.0f} events")
+    print(f"{'measure':<28}{'ours':>12}{'memmap':>12}{'ratio':>8}")
+    for name, ours, base in (("episode write MB/s", ours_write, base_write),
+                             ("event windows /s", ours_win, base_win),
+                             ("rgb frames /s", ours_frame, base_frame)):
+        print(f"{name:<28}{ours:>12.1f}{base:>12.1f}{ours / base:>8.2f}")
+
+
+if __name__ == "__main__":
+    main()
