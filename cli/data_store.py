@@ -46,7 +46,8 @@ def register(app: typer.Typer) -> None:
     def view(root: Path = typer.Argument(..., help="dataset directory"),
              episode: int = typer.Option(0, "--episode", help="episode id"),
              out: Path = typer.Option(Path("episode.png"), "--out", help="FILE.png (contact sheet) or FILE.mp4 (video)"),
-             scale: int = typer.Option(2, "--scale", min=1, max=8, help="pixel zoom")) -> None:
+             scale: int = typer.Option(2, "--scale", min=1, max=8, help="pixel zoom"),
+             voxels: bool = typer.Option(False, "--voxels", help="add the stored voxel bins of each keystep")) -> None:
         """Contact sheet: the RGB frame at each keystep beside the keystep's events (red ON, blue OFF)."""
         from echo_data.store import Dataset
         from echo_data.viz import contact_sheet, episode_video, write_png
@@ -58,7 +59,7 @@ def register(app: typer.Typer) -> None:
             if out.suffix.lower() == ".mp4":
                 episode_video(ep, out, scale=scale)
             else:
-                write_png(contact_sheet(ep, scale=scale), out)
+                write_png(contact_sheet(ep, scale=scale, voxels=voxels), out)
         typer.echo(f"wrote {out} (episode {episode}, {ep.num_keysteps} keysteps, {ep.num_frames} frames)")
 
     @app.command()

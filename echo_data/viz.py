@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 
 from echo_data.store.episode import EventArrays
+from echo_data.store.errors import DatasetError
 
 ON_RGB = np.array([230, 40, 40], np.uint8)
 OFF_RGB = np.array([40, 80, 230], np.uint8)
@@ -32,16 +33,26 @@ def _label(image: np.ndarray, text: str) -> np.ndarray:
     return out
 
 
-def contact_sheet(ep, scale: int = 2) -> np.ndarray:
-    """(rows*H*scale, 2*W*scale, 3) uint8: one row per keystep, its RGB frame beside the events of its segment."""
+def contact_sheet(ep, scale: int = 2, voxels: bool = False) -> np.ndarray:
+    """(rows*H*scale, (2 + bins)*W*scale, 3) uint8: one row per keystep, its RGB frame beside the events of its
+    segment and, with voxels, the stored voxel bins of that keystep."""
+    from echo_data.events import voxel_image
+
     H, W = ep.dataset.rgb_size
     He, We = ep.dataset.event_size
+    volumes = ep.voxels() if voxels else None
+    if voxels and ep.dataset.stage_record("voxelize")["params"].get("window") != "keystep":
+        raise DatasetError(ep.dataset.root, "the stored voxels are per frame", "voxelize with --window keystep to view them per keystep")
     rows = []
-    for row in ep.keysteps.to_pylist():
+    for i, row in enumerate(ep.keysteps.to_pylist()):
         rgb = cv2.resize(ep.frame(row["frame"]), (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
         events = ep.events(row["segment_t0_us"], row["segment_t1_us"])
         ev = cv2.resize(event_frame(events, He, We), (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
-        rows.append(np.concatenate([_label(rgb, f"k{row['keystep']} f{row['frame']}"), _label(ev, f"{len(events)} ev")], axis=1))
+        panels = [_label(rgb, f"k{row['keystep']} f{row['frame']}"), _label(ev, f"{len(events)} ev")]
+        if volumes is not None:
+            vox = voxel_image(volumes[i])
+            panels.append(cv2.resize(vox, (vox.shape[1] * W * scale // We, H * scale), interpolation=cv2.INTER_NEAREST))
+        rows.append(np.concatenate(panels, axis=1))
     return np.concatenate(rows, axis=0)
 
 

@@ -1,0 +1,1 @@
+"""Stages that turn a dataset into model inputs: voxel volumes, teacher features."""
