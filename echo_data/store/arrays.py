@@ -44,14 +44,32 @@ def _is_raw(codecs: list[dict], dtype: np.dtype) -> bool:
 
 
 def create_array(group: zarr.Group, name: str, data: np.ndarray, chunk_rows: int, attributes: dict | None = None) -> None:
-    """Write `data` as array `name` of `group`, chunked `chunk_rows` along axis 0 and whole along the others."""
-    chunks = (max(1, min(chunk_rows, data.shape[0] or 1)),) + tuple(data.shape[1:])
-    arr = group.create_array(
+    """Write `data` as array `name` of `group`, chunked `chunk_rows` along axis 0 and whole along the others.
+
+    zarr writes the metadata; the raw chunk files are written here directly (zarr v3 stores edge chunks padded to
+    the full chunk shape, and so do we), several times faster than zarr's async write path.
+    """
+    data = np.ascontiguousarray(data, data.dtype.newbyteorder("<"))
+    rows = max(1, min(chunk_rows, data.shape[0] or 1))
+    chunks = (rows,) + tuple(data.shape[1:])
+    group.create_array(
         name, shape=data.shape, dtype=data.dtype, chunks=chunks, compressors=None, filters=None,
-        fill_value=0, config={"write_empty_chunks": True}, attributes=attributes or {},
+        fill_value=0, attributes=attributes or {},
     )
-    if data.size:
-        arr[...] = data
+    array_dir = _group_dir(group) / name
+    tail = "/".join(["0"] * (data.ndim - 1))
+    for i, start in enumerate(range(0, data.shape[0], rows)):
+        block = data[start:start + rows]
+        file = array_dir / "c" / "/".join(filter(None, [str(i), tail]))
+        file.parent.mkdir(parents=True, exist_ok=True)
+        with open(file, "wb") as f:
+            f.write(block.tobytes())
+            f.write(bytes((rows - len(block)) * block[0].nbytes))
+
+
+def _group_dir(group: zarr.Group) -> Path:
+    """The directory of a zarr group opened from a local path."""
+    return Path(str(group.store.root)) / group.path
 
 
 class RowArray:

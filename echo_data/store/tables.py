@@ -99,7 +99,7 @@ def _fixed(values: np.ndarray, n: int) -> pa.Array:
 def _ragged(values: np.ndarray) -> pa.Array:
     values = np.ascontiguousarray(values, np.float32)
     rows, width = values.shape
-    offsets = np.arange(0, rows * width + 1, width, dtype=np.int32)
+    offsets = np.arange(rows + 1, dtype=np.int32) * width  # also for width 0 (a recording without joints)
     return pa.ListArray.from_arrays(pa.array(offsets), pa.array(values.reshape(-1), _f32))
 
 
