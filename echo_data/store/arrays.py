@@ -63,7 +63,7 @@ def create_array(group: zarr.Group, name: str, data: np.ndarray, chunk_rows: int
         file = array_dir / "c" / "/".join(filter(None, [str(i), tail]))
         file.parent.mkdir(parents=True, exist_ok=True)
         with open(file, "wb") as f:
-            f.write(block.tobytes())
+            f.write(memoryview(block).cast("B"))
             f.write(bytes((rows - len(block)) * block[0].nbytes))
 
 

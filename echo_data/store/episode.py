@@ -23,6 +23,8 @@ class EventArrays:
     def concatenate(cls, parts: list["EventArrays"]) -> "EventArrays":
         if not parts:
             return cls.empty()
+        if len(parts) == 1:
+            return parts[0]
         return cls(*(np.concatenate([getattr(e, k) for e in parts]) for k in "txyp"))
 
     def __len__(self) -> int:
