@@ -1,0 +1,34 @@
+"""`echo-eval`: evaluation commands."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from cli.common import user_errors
+
+app = typer.Typer(help="ECHO evaluation of trained runs.", no_args_is_help=True, add_completion=False)
+
+@app.callback()
+def main() -> None:
+    """Evaluate runs made by echo-train."""
+
+@app.command()
+def pretrain(
+    run: Path = typer.Argument(..., help="run directory of echo-train pretrain"),
+    datasets: list[Path] = typer.Argument(None, help="datasets to evaluate on (all their episodes); "
+                                                    "default: the run's own held-out episodes"),
+    batch_size: int = typer.Option(8, "--batch-size", help="samples per batch"),
+    batches: int = typer.Option(20, "--batches", help="at most this many batches"),
+    device: str = typer.Option("cpu", "--device", help="cpu, cuda or cuda:N"),
+    workers: int = typer.Option(0, "--workers", help="DataLoader worker processes"),
+) -> None:
+    """Reconstruction error of the pretrained encoder vs the copy baseline and its warp branch, and MDC accuracy."""
+    from echo_model.evaluate_pretrain import evaluate_run, format_report
+
+    if batch_size < 1 or batches < 1:
+        raise typer.BadParameter(f"--batch-size and --batches must be >= 1, got {batch_size} and {batches}")
+    with user_errors():
+        report = evaluate_run(run, datasets or None, batch_size, batches, device, workers)
+    typer.echo(format_report(report))
+

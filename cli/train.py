@@ -1,0 +1,59 @@
+"""`echo-train`: model training commands."""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import typer
+
+from cli.common import user_errors
+
+app = typer.Typer(help="ECHO training: event encoder pretraining and the policy.", no_args_is_help=True,
+                  add_completion=False)
+
+@app.callback()
+def main() -> None:
+    """Train the ECHO models on format v1 datasets."""
+
+@app.command()
+def pretrain(
+    datasets: list[Path] = typer.Argument(..., help="dataset directories with teacher features "
+                                                    "(echo-data cache-teacher)"),
+    out: Path = typer.Option(..., "--out", help="run directory: checkpoints, metrics.jsonl, held-out report"),
+    preset: str = typer.Option("tiny", "--preset", help="model preset: tiny (CPU) or paper (~60M-parameter encoder)"),
+    steps: int = typer.Option(20_000, "--steps", help="optimizer steps in total (a resumed run continues to this)"),
+    batch_size: int = typer.Option(32, "--batch-size", help="global batch, split over DDP ranks (>= 2 per rank)"),
+    lr: float = typer.Option(1e-4, "--lr", help="AdamW learning rate after warmup"),
+    warmup_steps: int = typer.Option(500, "--warmup-steps", help="linear learning-rate warmup"),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N"),
+    resume: bool = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint"),
+    workers: int = typer.Option(2, "--workers", help="DataLoader worker processes"),
+    threads: int = typer.Option(0, "--threads", help="torch threads on CPU (0: the cores the workers leave free)"),
+    seed: int = typer.Option(0, "--seed", help="seeds the model init and the sample stream"),
+    holdout: float = typer.Option(0.2, "--holdout", help="fraction of each dataset's episodes (last ids) held out"),
+    checkpoint_every: int = typer.Option(500, "--checkpoint-every", help="steps between checkpoints"),
+    eval_batches: int = typer.Option(20, "--eval-batches", help="held-out batches in the final report"),
+    variant: str = typer.Option("warp+synthesis", "--variant",
+                                help="warp+synthesis (ECHO) or warp (ablation: warp head only, no gate)"),
+) -> None:
+    """Pretrain the event encoder: warp + synthesis reconstruction of the teacher's future features, MDC, variance."""
+    from echo_model.config import TrainConfig, pretrain_preset
+    from echo_model.train import distributed_from_env, pretrain as run_pretrain, report_table
+
+    try:
+        model_config = replace(pretrain_preset(preset), branches=variant)
+        train_config = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, warmup_steps=warmup_steps, seed=seed,
+                                   workers=workers, threads=threads, holdout=holdout,
+                                   checkpoint_every=checkpoint_every, eval_batches=eval_batches)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    with user_errors():
+        try:
+            result = run_pretrain(datasets, out, model_config, train_config, device=device, resume=resume,
+                                  echo=typer.echo)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from None
+    if distributed_from_env().rank == 0:
+        typer.echo(report_table(result))
+        typer.echo(result.summary)
+
