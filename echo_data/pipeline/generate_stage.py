@@ -1,0 +1,249 @@
+"""The `generate` stage: scripted robosuite demonstrations with wrist RGB and events, written as format v1 shards.
+
+Episode e is recorded from a seed derived from (--seed, e, attempt); a failed scripted demo is retried with the next
+attempt's seed and counted, never stored. One episode per shard, so a rerun resumes by skipping finished shards, and
+`--num-shards K --shard-index i` runs a deterministic slice of the episode range on each of many machines.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
+from echo_data.sim.demo import DEFAULT_MAX_FRAMES, Demo, run_demo
+from echo_data.sim.env import CONTROL_HZ, MAX_RESOLUTION, MIN_RESOLUTION, SUBSTEP_US, WRIST_CAMERA, WristEnv
+from echo_data.sim.tasks import TASKS, make_task
+from echo_data.store import DatasetError, DatasetWriter, Episode
+
+DEFAULT_EPISODES = 5
+MAX_ATTEMPTS = 10
+DEFAULT_RESOLUTION = 128
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """What a dataset is made of. Everything here except `episodes` goes into dataset.json, so a rerun with other
+    settings into the same directory is refused instead of mixing data; `episodes` may grow between runs.
+    A demo still short of its last keystep after `max_frames` frames counts as failed."""
+
+    task: str
+    episodes: int = DEFAULT_EPISODES
+    seed: int = 0
+    resolution: int = DEFAULT_RESOLUTION
+    sensors: SensorSetup = field(default_factory=SensorSetup)
+    max_attempts: int = MAX_ATTEMPTS
+    max_frames: int = DEFAULT_MAX_FRAMES
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"--task: unknown task {self.task!r}; choose one of {', '.join(TASKS)}")
+        if not MIN_RESOLUTION <= self.resolution <= MAX_RESOLUTION:
+            raise ValueError(f"--resolution must be between {MIN_RESOLUTION} and {MAX_RESOLUTION} pixels, "
+                             f"got {self.resolution}")
+        if self.episodes < 1:
+            raise ValueError(f"--episodes must be at least 1, got {self.episodes}")
+        if self.max_attempts < 1:
+            raise ValueError(f"max_attempts must be at least 1, got {self.max_attempts}")
+        if self.max_frames < 2:
+            raise ValueError(f"max_frames must be at least 2, got {self.max_frames}")
+
+    def dataset_config(self) -> dict:
+        """The creation config recorded in dataset.json."""
+        task = make_task(self.task)
+        s = self.sensors
+        return {
+            "source": "sim",
+            "task": self.task,
+            "instruction": task.instruction,
+            "ev": float(s.ev),
+            "seed": int(self.seed),
+            "sim": {
+                "simulator": "robosuite 1.5 / mujoco", "robot": "Panda", "camera": WRIST_CAMERA,
+                "resolution": self.resolution, "control_hz": CONTROL_HZ, "substep_us": SUBSTEP_US,
+                "controller": "OSC_POSE, absolute eef targets in the robot base frame",
+                "max_attempts": self.max_attempts, "max_frames": self.max_frames,
+                "ranges": {name: asdict(r) for name, r in task.ranges.items()},
+            },
+            "sensor": {"event_preset": s.event_preset, "event": asdict(s.event), "camera": asdict(s.camera),
+                       "sampler": asdict(s.sampler)},
+        }
+
+
+def default_out(task: str, ev: float) -> Path:
+    """data/<task>_ev<ev>, e.g. data/umbrella_ev-4."""
+    return Path("data") / f"{task}_ev{float(ev):g}"
+
+
+def demo_seed(seed: int, episode: int, attempt: int) -> int:
+    """The simulator seed of attempt `attempt` of episode `episode` (63-bit, stored in episodes.parquet: rerunning
+    `run_demo` with it reproduces the episode)."""
+    words = np.random.SeedSequence([int(seed), int(episode), int(attempt)]).generate_state(2, np.uint32)
+    return int((int(words[0]) << 31) ^ int(words[1]))
+
+
+@dataclass(frozen=True)
+class ScaleOut:
+    """How a run is spread: `workers` local processes; machine `shard_index` of `num_shards` (a SLURM array task,
+    a Ray actor) records its contiguous slice of the episode range, all machines writing into one dataset."""
+
+    workers: int = 1
+    num_shards: int = 1
+    shard_index: int = 0
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"--workers must be at least 1, got {self.workers}")
+        if self.num_shards < 1:
+            raise ValueError(f"--num-shards must be at least 1, got {self.num_shards}")
+        if not 0 <= self.shard_index < self.num_shards:
+            raise ValueError(f"--shard-index must be in [0, {self.num_shards - 1}] for --num-shards "
+                             f"{self.num_shards}, got {self.shard_index}")
+
+    def episodes(self, num_episodes: int) -> list[int]:
+        """This machine's episode ids."""
+        lo = self.shard_index * num_episodes // self.num_shards
+        hi = (self.shard_index + 1) * num_episodes // self.num_shards
+        return list(range(lo, hi))
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """What recording one episode id gave: `attempts` scripted demos were run, the last one succeeded unless
+    `stored` is False (every attempt failed)."""
+
+    episode: int
+    attempts: int
+    stored: bool
+    frames: int = 0
+    events: int = 0
+    samples: int = 0
+
+
+class EpisodeRecorder:
+    """Records episodes of one task in this process (one robosuite environment, reused across episodes)."""
+
+    def __init__(self, config: GenerateConfig):
+        self.config = config
+        self.env = WristEnv(make_task(config.task), resolution=config.resolution)
+
+    def record(self, episode: int) -> tuple[Episode | None, EpisodeOutcome]:
+        """Run attempts until a scripted demo succeeds; (None, outcome) if all `max_attempts` failed."""
+        cfg = self.config
+        for attempt in range(cfg.max_attempts):
+            seed = demo_seed(cfg.seed, episode, attempt)
+            sensors = WristSensors(cfg.sensors, cfg.resolution, SUBSTEP_US, seed)
+            demo = run_demo(self.env, seed, sensors, max_frames=cfg.max_frames)
+            if demo.success:
+                ep = _episode(demo, sensors, episode, self.env.task.instruction, cfg.sensors.ev, attempt + 1)
+                return ep, EpisodeOutcome(episode, attempt + 1, True, ep.num_frames, len(ep.events), sensors.num_samples)
+        return None, EpisodeOutcome(episode, cfg.max_attempts, False)
+
+
+def _episode(demo: Demo, sensors: WristSensors, episode: int, instruction: str, ev: float, attempts: int) -> Episode:
+    return Episode(
+        episode=episode, task=demo.task, instruction=instruction, ev=float(ev), seed=demo.seed, success=True,
+        t_us=demo.t_us, rgb=sensors.rgb, eef_pos=demo.eef_pos, eef_quat=demo.eef_quat, gripper=demo.gripper,
+        joints=demo.joints, action=demo.action, keystep_frame=demo.keystep_frame,
+        keystep_target_pos=demo.keystep_target_pos, keystep_target_quat=demo.keystep_target_quat,
+        keystep_gripper=demo.keystep_gripper, events=sensors.events, attempts=attempts, source="sim",
+    )
+
+
+def _open_writer(config: GenerateConfig, out: Path) -> DatasetWriter:
+    r = config.resolution
+    return DatasetWriter(out, config.dataset_config(), rgb_size=(r, r), event_size=(r, r), episodes_per_shard=1)
+
+
+class _Worker:
+    """Per-process state of a generate run: the recorder and the writer (each worker writes its own shards)."""
+
+    recorder: EpisodeRecorder | None = None
+    writer: DatasetWriter | None = None
+
+
+def _init_worker(config: GenerateConfig, out: Path) -> None:
+    _Worker.recorder = EpisodeRecorder(config)
+    _Worker.writer = _open_writer(config, out)
+
+
+def _record_and_write(episode: int) -> EpisodeOutcome:
+    ep, outcome = _Worker.recorder.record(episode)
+    if ep is not None:
+        _Worker.writer.write_shard([ep])
+    return outcome
+
+
+@dataclass
+class GenerateSummary:
+    """Counts of one generate run; `str()` is its one-line summary."""
+
+    out: Path
+    stored: int = 0
+    skipped: int = 0
+    failed_attempts: int = 0
+    frames: int = 0
+    events: int = 0
+    samples: int = 0
+    seconds: float = 0.0
+    unrecorded: list[int] = field(default_factory=list)
+
+    def add(self, o: EpisodeOutcome) -> None:
+        if o.stored:
+            self.stored += 1
+            self.failed_attempts += o.attempts - 1
+            self.frames += o.frames
+            self.events += o.events
+            self.samples += o.samples
+        else:
+            self.failed_attempts += o.attempts
+            self.unrecorded.append(o.episode)
+
+    def __str__(self) -> str:
+        skipped = f", {self.skipped} already there" if self.skipped else ""
+        return (f"generated {self.stored} episode{'' if self.stored == 1 else 's'}{skipped} "
+                f"({self.failed_attempts} failed attempts retried), "
+                f"{self.frames} frames, {self.events} events from {self.samples} renders in {self.seconds:.1f} s "
+                f"-> {self.out}")
+
+
+def generate(config: GenerateConfig, out: Path, scale: ScaleOut = ScaleOut(), progress: bool = True) -> GenerateSummary:
+    """Record the episodes of this machine's slice that are not on disk yet, `scale.workers` processes in parallel."""
+    out = Path(out)
+    wanted = scale.episodes(config.episodes)
+    writer = _open_writer(config, out)
+    todo = writer.pending(wanted)
+    summary = GenerateSummary(out=out, skipped=len(wanted) - len(todo))
+    start = time.perf_counter()
+    bar = tqdm(total=len(todo), desc=f"generate {config.task}", unit="ep", disable=not progress or not todo)
+    try:
+        for outcome in _run(config, out, todo, scale.workers):
+            summary.add(outcome)
+            bar.set_postfix(failed=summary.failed_attempts, events=summary.events, refresh=False)
+            bar.update(1)
+    finally:
+        bar.close()
+        summary.seconds = time.perf_counter() - start
+        writer.finish()
+    if summary.unrecorded:
+        raise DatasetError(out, f"episodes {summary.unrecorded} failed all {config.max_attempts} scripted attempts "
+                                f"({summary})", "the other episodes are stored; rerun with another --seed")
+    return summary
+
+
+def _run(config: GenerateConfig, out: Path, todo: list[int], workers: int):
+    if not todo:
+        return
+    if workers == 1 or len(todo) == 1:
+        _init_worker(config, out)
+        for episode in todo:
+            yield _record_and_write(episode)
+        return
+    # spawn: every worker opens its own MuJoCo/EGL context; forked GL state is not safe to share.
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(config, out)) as pool:
+        yield from pool.imap_unordered(_record_and_write, todo)

@@ -1,0 +1,1 @@
+"""Procedural articulated assets built from MJCF primitives, one module per object."""

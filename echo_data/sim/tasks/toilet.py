@@ -1,0 +1,24 @@
+"""toilet: put the toilet seat down. The toilet stands side-on, so the sweep runs across the robot's view."""
+from __future__ import annotations
+
+from echo_data.sim.assets.toilet import SEAT_BODY, SEAT_JOINT, TOILET_BODY, ToiletSize, toilet_asset
+from echo_data.sim.tasks.base import PoseRange
+from echo_data.sim.tasks.hinged import HingedPanel, PushToCloseTask
+
+SIZE = ToiletSize()
+
+
+class ToiletTask(PushToCloseTask):
+    name = "toilet"
+    instruction = "put the toilet seat down"
+    ranges = {"toilet": PoseRange(x=(-0.02, 0.08), y=(-0.14, -0.02), yaw_deg=(70, 110))}
+    object_name, body, panel_body, joint = "toilet", TOILET_BODY, SEAT_BODY, SEAT_JOINT
+    panel = HingedPanel(hinge=SIZE.hinge_local, axis=(0, -1, 0), closed_dir=(1, 0, 0), closed_normal=(0, 0, 1))
+    open_deg = SIZE.seat_up_deg
+    height = SIZE.hinge_local[2] + SIZE.seat_length
+    panel_half_thickness = SIZE.seat_half[2]
+    push_radius = 0.9 * SIZE.seat_length
+    mid_deg = 45.0
+
+    def build(self):
+        return toilet_asset(SIZE)
