@@ -47,10 +47,13 @@ def register(app: typer.Typer) -> None:
              episode: int = typer.Option(0, "--episode", help="episode id"),
              out: Path = typer.Option(Path("episode.png"), "--out", help="FILE.png (contact sheet) or FILE.mp4 (video)"),
              scale: int = typer.Option(2, "--scale", min=1, max=8, help="pixel zoom"),
-             voxels: bool = typer.Option(False, "--voxels", help="add the stored voxel bins of each keystep")) -> None:
+             voxels: bool = typer.Option(False, "--voxels", help="add the stored voxel bins of each keystep"),
+             external: str = typer.Option(None, "--external", metavar="CAMERA",
+                                          help="add an external sim camera's view (agentview, frontview, sideview, "
+                                               "birdview) at each keystep, by replaying the episode")) -> None:
         """Contact sheet: the RGB frame at each keystep beside the keystep's events (red ON, blue OFF)."""
         from echo_data.store import Dataset
-        from echo_data.viz import contact_sheet, episode_video, write_png
+        from echo_data.viz import contact_sheet, episode_video, external_views, write_png
 
         if out.suffix.lower() not in (".png", ".mp4"):
             raise typer.BadParameter(f"{out}: use a .png or .mp4 file name", param_hint="--out")
@@ -59,7 +62,8 @@ def register(app: typer.Typer) -> None:
             if out.suffix.lower() == ".mp4":
                 episode_video(ep, out, scale=scale)
             else:
-                write_png(contact_sheet(ep, scale=scale, voxels=voxels), out)
+                views = external_views(ep, external, 2 * ep.dataset.rgb_size[0] * scale) if external else None
+                write_png(contact_sheet(ep, scale=scale, voxels=voxels, external=views), out)
         typer.echo(f"wrote {out} (episode {episode}, {ep.num_keysteps} keysteps, {ep.num_frames} frames)")
 
     @app.command()

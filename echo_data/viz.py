@@ -33,9 +33,9 @@ def _label(image: np.ndarray, text: str) -> np.ndarray:
     return out
 
 
-def contact_sheet(ep, scale: int = 2, voxels: bool = False) -> np.ndarray:
+def contact_sheet(ep, scale: int = 2, voxels: bool = False, external: np.ndarray | None = None) -> np.ndarray:
     """(rows*H*scale, (2 + bins)*W*scale, 3) uint8: one row per keystep, its RGB frame beside the events of its
-    segment and, with voxels, the stored voxel bins of that keystep."""
+    segment, with voxels the stored voxel bins of that keystep, and external (K, h, w, 3) views after them."""
     from echo_data.events import voxel_image
 
     H, W = ep.dataset.rgb_size
@@ -52,8 +52,25 @@ def contact_sheet(ep, scale: int = 2, voxels: bool = False) -> np.ndarray:
         if volumes is not None:
             vox = voxel_image(volumes[i])
             panels.append(cv2.resize(vox, (vox.shape[1] * W * scale // We, H * scale), interpolation=cv2.INTER_NEAREST))
+        if external is not None:
+            panels.append(cv2.resize(external[i], (H * scale * external.shape[2] // external.shape[1], H * scale),
+                                     interpolation=cv2.INTER_AREA))
         rows.append(np.concatenate(panels, axis=1))
     return np.concatenate(rows, axis=0)
+
+
+def external_views(ep, camera: str, size: int) -> np.ndarray:
+    """(K, size, size, 3) uint8 renders of an external sim camera at the episode's keysteps, by replaying its seed."""
+    if ep.info["source"] != "sim":
+        raise DatasetError(ep.dataset.root, f"episode {ep.episode} was not simulated (source {ep.info['source']!r})",
+                           "external views exist only for datasets made with `echo-data generate`")
+    from echo_data.sim.preview import keystep_views
+
+    try:
+        return keystep_views(ep.info["task"], ep.info["seed"], ep.keysteps.column("frame").to_numpy(), camera=camera,
+                             size=size, resolution=ep.dataset.rgb_size[0])
+    except ValueError as exc:
+        raise DatasetError(ep.dataset.root, f"episode {ep.episode}: {exc}", "regenerate the episode with this toolkit version")
 
 
 def episode_video(ep, out: Path, fps: float = 20.0, scale: int = 2) -> None:
