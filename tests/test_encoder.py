@@ -10,13 +10,7 @@ from echo_model.config import EncoderConfig, pretrain_preset
 from echo_model.encoder import EventEncoder, count_parameters
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    # The test machine's cores are shared: one intra-op thread avoids oversubscription stalls.
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def expected_parameters(c: EncoderConfig) -> int:

@@ -13,13 +13,7 @@ from echo_model.pretrain import (VAR_EPS, EchoPretrainModel, active_token_mask, 
                                  motion_weights, reconstruction_loss, to_teacher_grid, variance_loss)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    # The test machine's cores are shared: one intra-op thread avoids oversubscription stalls.
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def smooth_features(batch: int, seed: int) -> torch.Tensor:
