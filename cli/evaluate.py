@@ -5,13 +5,17 @@ from pathlib import Path
 
 import typer
 
+from cli import evaluate_policy
 from cli.common import user_errors
 
-app = typer.Typer(help="ECHO evaluation of trained runs.", no_args_is_help=True, add_completion=False)
+app = typer.Typer(help="ECHO evaluation of trained runs.", no_args_is_help=True, add_completion=False,
+                  rich_markup_mode=None)
+
 
 @app.callback()
 def main() -> None:
     """Evaluate runs made by echo-train."""
+
 
 @app.command()
 def pretrain(
@@ -32,3 +36,5 @@ def pretrain(
         report = evaluate_run(run, datasets or None, batch_size, batches, device, workers)
     typer.echo(format_report(report))
 
+
+evaluate_policy.register(app)

@@ -6,14 +6,17 @@ from pathlib import Path
 
 import typer
 
+from cli import train_policy
 from cli.common import user_errors
 
 app = typer.Typer(help="ECHO training: event encoder pretraining and the policy.", no_args_is_help=True,
-                  add_completion=False)
+                  add_completion=False, rich_markup_mode=None)
+
 
 @app.callback()
 def main() -> None:
     """Train the ECHO models on format v1 datasets."""
+
 
 @app.command()
 def pretrain(
@@ -57,3 +60,5 @@ def pretrain(
         typer.echo(report_table(result))
         typer.echo(result.summary)
 
+
+train_policy.register(app)
