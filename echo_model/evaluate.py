@@ -32,7 +32,7 @@ from echo_data.sim.tasks import TASKS, make_task
 from echo_data.store import Dataset, DatasetError
 from echo_data.viz import event_frame, write_png
 from echo_model.checkpoint import RUN_JSON
-from echo_model.rollout import (MAX_KEYSTEP_QUERIES, MeanActionAgent, PlannerAgent, PolicyAgent, Rollout,
+from echo_model.rollout import (MAX_KEYSTEP_QUERIES, MeanActionPilot, PlannerPilot, PolicyPilot, Rollout,
                                 run_chunks, run_keysteps)
 from echo_model.train_policy import load_policy
 
@@ -122,14 +122,14 @@ def _rollout(run: PolicyRun, kind: str, env: WristEnv, task: str, ev: float, see
     cfg = run.model.config
     setup = run.sensor_setup(task, ev)
     if kind == "planner":
-        return run_keysteps(env, PlannerAgent(), setup, seed, max_queries=10**6, max_frames=budget)
+        return run_keysteps(env, PlannerPilot(), setup, seed, max_queries=10**6, max_frames=budget)
     if kind == "mean":
-        agent = MeanActionAgent(run.model.action_mean.cpu().numpy(), cfg.horizon)
+        pilot = MeanActionPilot(run.model.action_mean.cpu().numpy(), cfg.horizon)
     else:
-        agent = PolicyAgent(run.model, make_task(task).instruction, run.model.action_mean.device)
+        pilot = PolicyPilot(run.model, make_task(task).instruction, run.model.action_mean.device)
     if cfg.mode == "chunk":
-        return run_chunks(env, agent, setup, seed, cfg.chunk_event_intervals, max_frames=budget)
-    return run_keysteps(env, agent, setup, seed, max_queries=MAX_KEYSTEP_QUERIES, max_frames=budget)
+        return run_chunks(env, pilot, setup, seed, cfg.chunk_event_intervals, max_frames=budget)
+    return run_keysteps(env, pilot, setup, seed, max_queries=MAX_KEYSTEP_QUERIES, max_frames=budget)
 
 
 @dataclass

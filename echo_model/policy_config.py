@@ -150,9 +150,10 @@ class PolicyConfig:
 
 
 POLICY_PRESETS: dict[str, PolicyConfig] = {
-    # ~14M parameters in the two experts: the GPU setting (no pi0 weights here; both experts start at random).
+    # The GPU setting: 33.6M in the two experts' layers, 94.7M trainable with the paper encoder (58.7M) for `full`
+    # (no pi0 weights here; both experts start at random).
     "base": PolicyConfig(encoder=PRETRAIN_PRESETS["paper"].encoder),
-    # Trains on 2 CPU cores in minutes.
+    # Trains on 2 CPU cores in minutes: 0.35M in the experts' layers, 0.59M trainable for `full`.
     "tiny": PolicyConfig(encoder=PRETRAIN_PRESETS["tiny"].encoder, width=96, expert_width=64, depth=3, heads=4,
                          head_dim=24, mlp_ratio=2.0, language_tokens=48, action_weight_ramp_steps=100),
 }

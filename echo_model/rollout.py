@@ -1,18 +1,18 @@
 """Closed-loop rollouts in robosuite with the wrist sensors rendering online, exactly as `echo-data generate` does.
 
-Keystep mode: at every keystep the agent sees the current wrist RGB frame, the events of the segment since the
+Keystep mode: at every keystep the pilot sees the current wrist RGB frame, the events of the segment since the
 previous keystep (6-bin volume), the proprioceptive state and the eef trajectory so far, and names the next
 keystep target; the scripted planner's straight-line follower (echo_data.sim.planner) drives the arm there at the
 planner's default speed and tolerances, the gripper held at the target's command (10 settle steps when it
 changes, as the planner's gripper keysteps). The task's success check runs at every keystep; an episode ends on
-success, when the agent has nothing more to do, after `max_queries` keysteps (25) or after `max_frames` control
+success, when the pilot has nothing more to do, after `max_queries` keysteps (25) or after `max_frames` control
 steps (the task's step budget).
 
-Chunk mode: every H control steps the agent sees the last 16 RGB intervals of events and returns H absolute pose
+Chunk mode: every H control steps the pilot sees the last 16 RGB intervals of events and returns H absolute pose
 targets, one per control step.
 
-Agents: `PolicyAgent` (a trained policy), `PlannerAgent` (the task's scripted waypoints through the same loop: the
-sanity row) and `MeanActionAgent` (the training set's mean action every time: the trivial baseline).
+Pilots: `PolicyPilot` (a trained policy), `PlannerPilot` (the task's scripted waypoints through the same loop: the
+sanity row) and `MeanActionPilot` (the training set's mean action every time: the trivial baseline).
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ MAX_KEYSTEP_QUERIES = 25  # keystep decisions per episode, the budget of PerAct-
 
 @dataclass
 class Moment:
-    """What the agent sees at a decision: the frame index, its RGB frame (H, W, 3) uint8, the events of the
+    """What the pilot sees at a decision: the frame index, its RGB frame (H, W, 3) uint8, the events of the
     observation window [t0_us, t1_us), the proprioception in the base frame (eef_pos, eef_quat, gripper) and the
     eef positions of every frame so far (T, 3)."""
 
@@ -105,10 +105,10 @@ def event_volume(moment: Moment, height: int, width: int) -> np.ndarray:
     return voxelize(e.t, e.x, e.y, e.p, t0, t1, VOXEL_BINS, height, width)
 
 
-# ----------------------------------------------------------------------------------------------- agents
+# ----------------------------------------------------------------------------------------------- pilots
 
 
-class PolicyAgent:
+class PolicyPilot:
     """A trained policy: each decision is one `sample_actions` call (10 Euler steps, prefix cached); the flow
     noise is drawn from a generator seeded by the episode seed."""
 
@@ -136,7 +136,7 @@ class PolicyAgent:
         return waypoint_from_action(self.actions(moment)[0], moment, env, previous)
 
 
-class MeanActionAgent:
+class MeanActionPilot:
     """The trivial baseline: the training set's mean action (the policy's normalisation mean) at every decision."""
 
     def __init__(self, mean_action: np.ndarray, horizon: int = 1):
@@ -153,7 +153,7 @@ class MeanActionAgent:
         return waypoint_from_action(self.mean, moment, env, previous)
 
 
-class PlannerAgent:
+class PlannerPilot:
     """The task's scripted plan, one waypoint per decision (computed once the scene settled, as in run_demo)."""
 
     def begin(self, env: WristEnv, seed: int) -> None:
@@ -175,12 +175,12 @@ def waypoint_from_action(action: np.ndarray, moment: Moment, env: WristEnv, prev
 # ----------------------------------------------------------------------------------------------- loops
 
 
-def run_keysteps(env: WristEnv, agent, setup: SensorSetup, seed: int, max_queries: int,
+def run_keysteps(env: WristEnv, pilot, setup: SensorSetup, seed: int, max_queries: int,
                  max_frames: int = DEFAULT_MAX_FRAMES) -> Rollout:
     """One keystep-mode episode (see the module doc). The follower starts each segment from the previous target,
-    as the planner's follower does, so the planner agent reproduces `run_demo` frame for frame."""
+    as the planner's follower does, so the planner pilot reproduces `run_demo` frame for frame."""
     episode = OnlineEpisode(env, setup, seed)
-    agent.begin(env, seed)
+    pilot.begin(env, seed)
     start = env.eef_world
     rollout = Rollout(seed=int(seed), success=False, frames=0, queries=0)
     previous, t_keystep = None, 0
@@ -190,7 +190,7 @@ def run_keysteps(env: WristEnv, agent, setup: SensorSetup, seed: int, max_querie
         rollout.success = bool(env.task.success(env))
         if rollout.success or rollout.queries >= max_queries or episode.frame + 1 >= max_frames:
             break
-        waypoint = agent.next_waypoint(moment, env, previous)
+        waypoint = pilot.next_waypoint(moment, env, previous)
         rollout.queries += 1
         if waypoint is None:
             break
@@ -204,12 +204,12 @@ def run_keysteps(env: WristEnv, agent, setup: SensorSetup, seed: int, max_querie
     return rollout
 
 
-def run_chunks(env: WristEnv, agent, setup: SensorSetup, seed: int, window_intervals: int,
+def run_chunks(env: WristEnv, pilot, setup: SensorSetup, seed: int, window_intervals: int,
                max_frames: int = DEFAULT_MAX_FRAMES) -> Rollout:
-    """One chunk-mode episode: every H steps the agent's H pose targets (relative to the eef position at the
+    """One chunk-mode episode: every H steps the pilot's H pose targets (relative to the eef position at the
     decision) are applied one per control step; success is checked at every decision."""
     episode = OnlineEpisode(env, setup, seed)
-    agent.begin(env, seed)
+    pilot.begin(env, seed)
     rollout = Rollout(seed=int(seed), success=False, frames=0, queries=0)
     base_pos, base_rot = env.base_pose
     while True:
@@ -219,7 +219,7 @@ def run_chunks(env: WristEnv, agent, setup: SensorSetup, seed: int, window_inter
         if rollout.success or episode.frame + 1 >= max_frames:
             break
         rollout.queries += 1
-        for action in agent.actions(moment):
+        for action in pilot.actions(moment):
             if episode.frame + 1 >= max_frames:
                 break
             target = action_target(action, moment.proprio["eef_pos"])

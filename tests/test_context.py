@@ -6,6 +6,8 @@ import torch
 from echo_model.context import ContextBlock, TrajectoryMemory, context_slots, quantize
 from echo_model.policy_config import ContextConfig
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 DELTA = 0.025
 
 

@@ -8,6 +8,8 @@ from echo_model.foresight import ForesightQueries, foresight_loss, pool_targets
 from echo_model.policy import EchoPolicy
 from test_policy import random_batch, small_config
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 
 def test_pool_targets_averages_2x2_blocks_row_major():
     grid = 8

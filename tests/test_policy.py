@@ -13,14 +13,7 @@ from echo_model.policy_config import (ACTION_DIM, POLICY_PRESETS, VARIANTS, Cont
 
 SIZE = 32
 
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny tensors: one intra-op thread is faster than two on a shared 2-core machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 SMALL_ENCODER = EncoderConfig(dim=16, grid=4, stem_channels=(4, 8, 8), depth=1, heads=2, mlp_ratio=2.0, norm_groups=2)
 
 

@@ -15,6 +15,8 @@ from echo_model.policy_config import policy_config
 from echo_model.policy_data import (PolicySamples, action_target, matrix_to_rot6d, normalization_stats, pose_action,
                                     quat_to_matrix, rot6d_to_matrix, tokenize)
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 SIZE = 64
 FRAMES = 24
 

@@ -15,6 +15,8 @@ from echo_model.encoder import EventEncoder
 from echo_model.train_policy import build_policy, load_policy, train_policy
 from test_policy import SMALL_ENCODER, small_config
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 TRAIN = TrainConfig(steps=6, batch_size=4, workers=0, threads=1, warmup_steps=2, checkpoint_every=3, holdout=0.25,
                     eval_batches=2)
 

@@ -1,4 +1,4 @@
-"""Closed-loop rollouts: the online sensors match `echo-data generate`, agents, budgets, `echo-eval run`."""
+"""Closed-loop rollouts: the online sensors match `echo-data generate`, pilots, budgets, `echo-eval run`."""
 import json
 
 import numpy as np
@@ -20,10 +20,12 @@ from echo_model.config import TrainConfig
 from echo_model.evaluate import EvalConfig, eval_seeds, evaluate, markdown_table, summarize
 from echo_model.policy import EchoPolicy
 from echo_model.policy_data import pose_action
-from echo_model.rollout import (MeanActionAgent, Moment, PlannerAgent, PolicyAgent, event_volume, run_chunks,
+from echo_model.rollout import (MeanActionPilot, Moment, PlannerPilot, PolicyPilot, event_volume, run_chunks,
                                 run_keysteps, waypoint_from_action)
 from echo_model.train_policy import train_policy
 from test_policy import small_config
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 RES = 32
 SEED = 7
@@ -40,7 +42,7 @@ def test_planner_through_the_loop_reproduces_generate(env):
     setup = SensorSetup.from_preset(-4.0, "default")
     sink = WristSensors(setup, RES, SUBSTEP_US, SEED)
     demo = run_demo(env, SEED, sink, max_frames=36)
-    rollout = run_keysteps(env, PlannerAgent(), setup, SEED, max_queries=100, max_frames=36)
+    rollout = run_keysteps(env, PlannerPilot(), setup, SEED, max_queries=100, max_frames=36)
     keystep_frames = [m.frame for m in rollout.moments]
     assert keystep_frames[: len(demo.keystep_frame)] == demo.keystep_frame.tolist() and len(demo.keystep_frame) >= 3
     events = sink.events
@@ -56,30 +58,30 @@ def test_planner_through_the_loop_reproduces_generate(env):
 
 
 class Recording:
-    """Wraps an agent and keeps the moments it was shown."""
+    """Wraps an pilot and keeps the moments it was shown."""
 
-    def __init__(self, agent):
-        self.agent, self.seen = agent, []
+    def __init__(self, pilot):
+        self.pilot, self.seen = pilot, []
 
     def begin(self, env, seed):
-        self.agent.begin(env, seed)
+        self.pilot.begin(env, seed)
 
     def next_waypoint(self, moment, env, previous):
         self.seen.append(moment)
-        return self.agent.next_waypoint(moment, env, previous)
+        return self.pilot.next_waypoint(moment, env, previous)
 
     def actions(self, moment):
         self.seen.append(moment)
-        return self.agent.actions(moment)
+        return self.pilot.actions(moment)
 
 
-def test_policy_agent_keystep_and_chunk_loops(env):
+def test_policy_pilot_keystep_and_chunk_loops(env):
     torch.manual_seed(0)
     setup = SensorSetup.from_preset(0.0, "ideal")
     model = EchoPolicy(small_config("full"))
-    agent = Recording(PolicyAgent(model, env.task.instruction))
-    rollout = run_keysteps(env, agent, setup, SEED, max_queries=3, max_frames=30)
-    assert rollout.queries == len(agent.seen) <= 3 and rollout.frames <= 29 and len(rollout.moments) >= 2
+    pilot = Recording(PolicyPilot(model, env.task.instruction))
+    rollout = run_keysteps(env, pilot, setup, SEED, max_queries=3, max_frames=30)
+    assert rollout.queries == len(pilot.seen) <= 3 and rollout.frames <= 29 and len(rollout.moments) >= 2
     windows = [m.window_us for m in rollout.moments]
     assert windows[0] == (0, 0) and all(a[1] == b[0] for a, b in zip(windows, windows[1:]))  # segments chain
     assert all(m.window_us[1] == m.frame * FRAME_US for m in rollout.moments)
@@ -87,18 +89,18 @@ def test_policy_agent_keystep_and_chunk_loops(env):
     m = rollout.moments[1]
     np.testing.assert_array_equal(event_volume(m, RES, RES),
                                   voxelize(m.events.t, m.events.x, m.events.y, m.events.p, *m.window_us, 6, RES, RES))
-    first = PolicyAgent(model, env.task.instruction)
+    first = PolicyPilot(model, env.task.instruction)
     first.begin(env, SEED)
-    again = PolicyAgent(model, env.task.instruction)
+    again = PolicyPilot(model, env.task.instruction)
     again.begin(env, SEED)
     assert np.array_equal(first.actions(rollout.moments[1]), again.actions(rollout.moments[1]))  # seeded noise
 
     chunk_model = EchoPolicy(small_config("full", "chunk", horizon=4))
-    chunk_agent = Recording(PolicyAgent(chunk_model, env.task.instruction))
-    chunked = run_chunks(env, chunk_agent, setup, SEED, window_intervals=4, max_frames=11)
+    chunk_pilot = Recording(PolicyPilot(chunk_model, env.task.instruction))
+    chunked = run_chunks(env, chunk_pilot, setup, SEED, window_intervals=4, max_frames=11)
     assert chunked.frames == 10 and chunked.queries == 3  # 4 + 4 + 2 control steps
-    assert [m.frame for m in chunk_agent.seen] == [0, 4, 8]
-    assert [m.window_us for m in chunk_agent.seen] == [(0, 0), (0, 4 * FRAME_US), (4 * FRAME_US, 8 * FRAME_US)]
+    assert [m.frame for m in chunk_pilot.seen] == [0, 4, 8]
+    assert [m.window_us for m in chunk_pilot.seen] == [(0, 0), (0, 4 * FRAME_US), (4 * FRAME_US, 8 * FRAME_US)]
 
 
 def test_actions_become_world_waypoints(env):
@@ -114,7 +116,7 @@ def test_actions_become_world_waypoints(env):
     assert w.gripper == 1.0 and w.dwell == 10  # closing from open: the fingers get settle steps
     closed = Waypoint("policy", w.pos, w.rot, 1.0)
     assert waypoint_from_action(action, moment, env, closed).dwell == 0
-    mean = MeanActionAgent(action, horizon=4)
+    mean = MeanActionPilot(action, horizon=4)
     assert mean.actions(moment).shape == (4, 10)
 
 
