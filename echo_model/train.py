@@ -228,51 +228,11 @@ def _pretrain(roots, out: Path, model_config: PretrainConfig, train_config: Trai
              f"{len(train_samples)} keystep pairs from {train_sel.count()} episodes, {held_sel.count()} held out; "
              f"{'resuming at step ' + str(start) if start else 'from scratch'} on {torch_device} x{info.world_size}")
 
-    ddp = DistributedDataParallel(model) if info.world_size > 1 else model
-    loader = DataLoader(train_samples, batch_sampler=StreamBatches(per_rank, start, train_config.steps, info.rank,
-                                                                   info.world_size),
-                        num_workers=train_config.workers, pin_memory=torch_device.type == "cuda",
-                        persistent_workers=False)
-    amp = torch.autocast("cuda", dtype=torch.bfloat16) if torch_device.type == "cuda" else contextlib.nullcontext()
-    bar = tqdm(total=train_config.steps, initial=start, desc="pretrain", unit="step",
-               disable=not (progress and info.main))
-    metrics_file = open(out / METRICS, "a") if info.main else None
-    step, loss_value, first_loss, tick = start, math.nan, None, time.perf_counter()
-    try:
-        model.train()
-        for batch in loader:
-            lr = learning_rate(step, train_config)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            batch = batch_to_device(batch, torch_device)
-            with amp:
-                loss, terms = ddp(batch)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), train_config.grad_clip)
-            optimizer.step()
-            step += 1
-            if info.world_size > 1:
-                terms = _mean_over_ranks(terms)
-            loss_value = float(terms["loss"])
-            first_loss = loss_value if first_loss is None else first_loss
-            if not math.isfinite(loss_value):
-                raise FloatingPointError(f"loss became {loss_value} at step {step}; lower --lr")
-            now = time.perf_counter()
-            if metrics_file is not None and step % train_config.log_every == 0:
-                line = {"step": step, **{k: float(v) for k, v in terms.items()}, "lr": lr,
-                        "samples_per_s": train_config.batch_size / max(now - tick, 1e-9), "time_s": now - started}
-                metrics_file.write(json.dumps(line) + "\n")
-                metrics_file.flush()
-            tick = now
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss_value:.4f}")
-            if info.main and (step % train_config.checkpoint_every == 0 or step == train_config.steps):
-                save_checkpoint(out, step, model, optimizer, model_config)
-    finally:
-        bar.close()
-        if metrics_file is not None:
-            metrics_file.close()
+    step, first_loss, loss_value = run_steps(
+        model, optimizer, train_samples, model.parameters(), train_config, info, torch_device, start, out,
+        desc="pretrain", progress=progress, started=started,
+        forward=lambda ddp, batch, step: ddp(batch),
+        save=lambda step: save_checkpoint(out, step, model, optimizer, model_config))
 
     report = None
     if info.main:
@@ -314,3 +274,60 @@ def _barrier(info: Distributed) -> None:
         dist.barrier()
 
 
+def run_steps(model: torch.nn.Module, optimizer: torch.optim.Optimizer, samples, clip_params, train_config: TrainConfig,
+              info: "Distributed", torch_device: torch.device, start: int, out: Path, desc: str, progress: bool,
+              started: float, forward: Callable, save: Callable[[int], None],
+              before_step: Callable[[int], None] | None = None) -> tuple[int, float | None, float]:
+    """The optimisation loop shared by every trainer: steps start..train_config.steps over the sample stream.
+
+    forward(ddp_model, batch, step) -> (loss, terms with "loss"); save(step) writes a checkpoint (main rank only);
+    before_step(step) runs before each forward (e.g. to reseed noise). Returns (step, first loss, last loss).
+    """
+    per_rank = train_config.batch_size // info.world_size
+    ddp = DistributedDataParallel(model) if info.world_size > 1 else model
+    loader = DataLoader(samples, batch_sampler=StreamBatches(per_rank, start, train_config.steps, info.rank,
+                                                             info.world_size),
+                        num_workers=train_config.workers, pin_memory=torch_device.type == "cuda")
+    amp = torch.autocast("cuda", dtype=torch.bfloat16) if torch_device.type == "cuda" else contextlib.nullcontext()
+    bar = tqdm(total=train_config.steps, initial=start, desc=desc, unit="step", disable=not (progress and info.main))
+    metrics_file = open(out / METRICS, "a") if info.main else None
+    clip_params = list(clip_params)
+    step, loss_value, first_loss, tick = start, math.nan, None, time.perf_counter()
+    try:
+        model.train()
+        for batch in loader:
+            lr = learning_rate(step, train_config)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            batch = batch_to_device(batch, torch_device)
+            if before_step is not None:
+                before_step(step)
+            with amp:
+                loss, terms = forward(ddp, batch, step)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(clip_params, train_config.grad_clip)
+            optimizer.step()
+            step += 1
+            if info.world_size > 1:
+                terms = _mean_over_ranks(terms)
+            loss_value = float(terms["loss"])
+            first_loss = loss_value if first_loss is None else first_loss
+            if not math.isfinite(loss_value):
+                raise FloatingPointError(f"loss became {loss_value} at step {step}; lower --lr")
+            now = time.perf_counter()
+            if metrics_file is not None and step % train_config.log_every == 0:
+                line = {"step": step, **{k: float(v) for k, v in terms.items()}, "lr": lr,
+                        "samples_per_s": train_config.batch_size / max(now - tick, 1e-9), "time_s": now - started}
+                metrics_file.write(json.dumps(line) + "\n")
+                metrics_file.flush()
+            tick = now
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss_value:.4f}")
+            if info.main and (step % train_config.checkpoint_every == 0 or step == train_config.steps):
+                save(step)
+    finally:
+        bar.close()
+        if metrics_file is not None:
+            metrics_file.close()
+    return step, first_loss, loss_value

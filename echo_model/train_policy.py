@@ -15,7 +15,6 @@ so a resumed run ends where an uninterrupted one would. DDP under torchrun as in
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import time
@@ -28,9 +27,7 @@ import torch
 import torch.distributed as dist
 from safetensors import safe_open
 from safetensors.torch import load_file
-from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
-from tqdm import tqdm
 
 from echo_data.store import DatasetError
 from echo_model.checkpoint import CHECKPOINT, HELDOUT, METRICS, _atomic_save, load_checkpoint, load_encoder
@@ -41,8 +38,8 @@ from echo_model.evaluate_pretrain import batch_to_device
 from echo_model.policy import EchoPolicy
 from echo_model.policy_config import PolicyConfig, policy_config
 from echo_model.policy_data import PolicySamples, normalization_stats, rot6d_to_matrix
-from echo_model.train import (Distributed, _barrier, _mean_over_ranks, _prepare_run, _trim_metrics, cpu_threads,
-                              distributed_from_env, learning_rate, resolve_device)
+from echo_model.train import (Distributed, _barrier, _prepare_run, _trim_metrics, cpu_threads,
+                              distributed_from_env, resolve_device, run_steps)
 
 RUN_KIND = "echo-policy"
 
@@ -243,51 +240,14 @@ def _train(roots, out: Path, config: PolicyConfig, train_config: TrainConfig, en
              f"{train_sel.count()} episodes, {held_sel.count()} held out; "
              f"{'resuming at step ' + str(start) if start else 'from scratch'} on {torch_device} x{info.world_size}")
 
-    ddp = DistributedDataParallel(model) if info.world_size > 1 else model
-    loader = DataLoader(train_samples, batch_sampler=StreamBatches(per_rank, start, train_config.steps, info.rank,
-                                                                   info.world_size),
-                        num_workers=train_config.workers, pin_memory=torch_device.type == "cuda")
-    amp = torch.autocast("cuda", dtype=torch.bfloat16) if torch_device.type == "cuda" else contextlib.nullcontext()
-    bar = tqdm(total=train_config.steps, initial=start, desc=f"policy {config.variant.name}", unit="step",
-               disable=not (progress and info.main))
-    metrics_file = open(out / METRICS, "a") if info.main else None
-    step, loss_value, first_loss, tick = start, math.nan, None, time.perf_counter()
-    try:
-        model.train()
-        for batch in loader:
-            lr = learning_rate(step, train_config)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            batch = batch_to_device(batch, torch_device)
-            torch.manual_seed(int(np.random.SeedSequence([train_config.seed, step, info.rank]).generate_state(1)[0]))
-            with amp:
-                loss, terms = ddp(batch, step)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_([p for _, p in params], train_config.grad_clip)
-            optimizer.step()
-            step += 1
-            if info.world_size > 1:
-                terms = _mean_over_ranks(terms)
-            loss_value = float(terms["loss"])
-            first_loss = loss_value if first_loss is None else first_loss
-            if not math.isfinite(loss_value):
-                raise FloatingPointError(f"loss became {loss_value} at step {step}; lower --lr")
-            now = time.perf_counter()
-            if metrics_file is not None and step % train_config.log_every == 0:
-                line = {"step": step, **{k: float(v) for k, v in terms.items()}, "lr": lr,
-                        "samples_per_s": train_config.batch_size / max(now - tick, 1e-9), "time_s": now - started}
-                metrics_file.write(json.dumps(line) + "\n")
-                metrics_file.flush()
-            tick = now
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss_value:.4f}")
-            if info.main and (step % train_config.checkpoint_every == 0 or step == train_config.steps):
-                save_policy(out, step, model, optimizer)
-    finally:
-        bar.close()
-        if metrics_file is not None:
-            metrics_file.close()
+    def reseed_flow_noise(step: int) -> None:
+        torch.manual_seed(int(np.random.SeedSequence([train_config.seed, step, info.rank]).generate_state(1)[0]))
+
+    step, first_loss, loss_value = run_steps(
+        model, optimizer, train_samples, (p for _, p in params), train_config, info, torch_device, start, out,
+        desc=f"policy {config.variant.name}", progress=progress, started=started,
+        forward=lambda ddp, batch, step: ddp(batch, step), save=lambda step: save_policy(out, step, model, optimizer),
+        before_step=reseed_flow_noise)
 
     report = None
     if info.main:
