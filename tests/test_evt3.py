@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from echo_data.io.evt3 import WRAP_US, Evt3Decoder, Evt3Encoder
+from echo_data.io.evt3_pipeline import Evt3Pipeline
 from echo_data.store.episode import EventArrays
 
 
@@ -165,3 +166,23 @@ def test_encoder_rejects_unsorted_or_wide_events():
         Evt3Encoder().encode(EventArrays(np.array([5, 3]), zeros, zeros, ones))
     with pytest.raises(ValueError, match="11 bits"):
         Evt3Encoder().encode(EventArrays(np.array([0, 1]), np.array([4000, 1], np.uint16), zeros, ones))
+
+
+@pytest.mark.parametrize("expected_packets", [None, 5, 40, 1000])
+def test_pipeline_on_a_worker_thread_equals_one_decode(expected_packets):
+    """Batches decoded on the worker, into arrays sized from a right, low or high packet count (or doubling without
+    one), give the events and packet ends of one decode of the whole stream."""
+    rng = np.random.default_rng(5)
+    words = random_words(rng, 30_000)
+    cuts = np.sort(rng.integers(0, len(words), 39))
+    packets = np.split(words, cuts)  # 40 packets, some empty
+    expected, expected_ends = Evt3Decoder(64, 64).decode(words, np.cumsum([len(p) for p in packets]))
+    pipe = Evt3Pipeline(64, 64, expected_packets=expected_packets, batch_words=1500)
+    for packet in packets:
+        pipe.add(memoryview(packet.astype("<u2").tobytes()))
+    events, ends = pipe.finish()
+    assert as_tuples(events) == as_tuples(expected)
+    assert ends.tolist() == expected_ends.tolist()
+    one = Evt3Decoder(64, 64)
+    one.decode(words)
+    assert (pipe.decoder.dropped_off_sensor, pipe.decoder.skipped_words) == (one.dropped_off_sensor, one.skipped_words)

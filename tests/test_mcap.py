@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from mcap.writer import CompressionType
 from mcap_ros2.writer import Writer
 from typer.testing import CliRunner
 
@@ -104,7 +105,8 @@ EVENT_TYPE = {"evt3": msgdefs.EVENT_PACKET, "mono": msgdefs.EVENT_PACKET, "dvs":
 
 
 def write_recording(paths, ep, events: EventArrays, kind="evt3", image="rgb8", split_at_us=None, chunk_size=1 << 20,
-                    markers_us=(), extra_topics=(), joint_period_us=JOINT_PERIOD_US, proprio=True):
+                    markers_us=(), extra_topics=(), joint_period_us=JOINT_PERIOD_US, proprio=True,
+                    compression=CompressionType.ZSTD):
     """Write the episode as a recording to `paths` (several: a split bag, cut at split_at_us)."""
     paths = [Path(p) for p in paths]
     h, w = ep.rgb.shape[1:3]
@@ -138,7 +140,7 @@ def write_recording(paths, ep, events: EventArrays, kind="evt3", image="rgb8", s
     groups = [[m for m in msgs if cut is None or m[0] < cut], [m for m in msgs if cut is not None and m[0] >= cut]]
     for path, group in zip(paths, groups):
         with open(path, "wb") as f:
-            writer = Writer(f, chunk_size=chunk_size)
+            writer = Writer(f, chunk_size=chunk_size, compression=compression)
             schemas = {t: writer.register_msgdef(ty, msgdefs.definition(ty)) for t, ty in types.items()}
             for ns, topic, msg in group:
                 writer.write_message(topic, schemas[topic], msg, log_time=ns, publish_time=ns)
@@ -180,6 +182,17 @@ def test_import_each_event_message_type_exactly(tmp_path, episode, kind):
     assert report["events"]["sensor_to_host_offset_ns"] == offset
     if kind == "evt3":
         assert 0 < report["events"]["median_latency_ns"] < 2_000_000
+
+
+@pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.LZ4])
+def test_chunk_compressions(tmp_path, episode, compression):
+    """Chunks are decompressed and walked by our reader: uncompressed and lz4 chunks import the same events."""
+    ep, events = episode
+    (path,) = write_recording([tmp_path / "r.mcap"], ep, events, compression=compression, chunk_size=1 << 14)
+    import_mcap([path], tmp_path / "ds", CONFIG, progress=False)
+    got = Dataset(tmp_path / "ds").episode(0)
+    assert_same_events(got.all_events(), ep.events)
+    np.testing.assert_array_equal(got.rgb(), ep.rgb)
 
 
 @pytest.mark.parametrize("image", ["bgr8", "mono8", "png", "jpeg"])

@@ -20,7 +20,7 @@ import numpy as np
 
 from echo_data.io import msgdefs
 from echo_data.io.cdr import CdrCursor, CdrError, read_cd_events, read_event_packet
-from echo_data.io.evt3 import Evt3Decoder
+from echo_data.io.evt3_pipeline import Evt3Pipeline
 from echo_data.store.episode import EventArrays
 
 ENCODINGS = ("evt3", "mono")
@@ -62,20 +62,21 @@ class EventStream:
 
 
 class EventTopicDecoder:
-    """Feed it one topic's messages in file order with `add`, then call `finish`. msg_type: one of EVENT_TYPES.
+    """Feed it one topic's messages in file order with `add`, then call `finish`. msg_type: one of EVENT_TYPES;
+    expected_messages: how many the recording's summary announces, if it does (sizes the evt3 output once).
 
-    evt3 payloads are kept as raw words (views of the message buffers) and decoded in one pass at the end: 2-3
-    bytes per event held instead of the 13 of decoded events in pieces that would then be joined.
+    evt3 payloads go to an Evt3Pipeline, which decodes them on a worker thread while the reading goes on.
     """
 
-    def __init__(self, msg_type: str):
+    def __init__(self, msg_type: str, expected_messages: int | None = None):
         self.msg_type = msg_type
+        self.expected_messages = expected_messages
         self.encoding = ""
         self.width = self.height = 0
         self._parts: list[EventArrays] = []
         self._stamps: list[int] = []
         self._time_bases: list[int] = []  # mono: per packet
-        self._payloads: list[memoryview] = []  # evt3: per packet, little-endian words
+        self._evt3: Evt3Pipeline | None = None
         self._dropped = 0
 
     def add(self, data: bytes | memoryview, log_time_ns: int) -> None:
@@ -87,7 +88,9 @@ class EventTopicDecoder:
                 payload = payload[: len(payload) // 2 * 2]
                 if big_endian:
                     payload = memoryview(np.frombuffer(payload, ">u2").astype("<u2").tobytes())
-                self._payloads.append(payload)
+                if self._evt3 is None:
+                    self._evt3 = Evt3Pipeline(self.width, self.height, self.expected_messages)
+                self._evt3.add(payload)
             else:
                 self._add_mono(payload, big_endian, time_base)
         else:
@@ -131,10 +134,8 @@ class EventTopicDecoder:
         stamps = np.asarray(self._stamps, np.int64)
         packets = len(stamps)
         if self.encoding == "evt3":
-            decoder = Evt3Decoder(self.width, self.height)
-            words = np.frombuffer(b"".join(self._payloads), "<u2")
-            events, ends = decoder.decode(words, np.cumsum([len(w) // 2 for w in self._payloads]))
-            self._payloads = []
+            events, ends = self._evt3.finish()
+            decoder = self._evt3.decoder
             has = ends > np.concatenate([[0], ends[:-1]])
             lag = stamps[has] - events.t[ends[has] - 1] * 1000
             offset = int(lag.min()) if len(lag) else 0

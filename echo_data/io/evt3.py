@@ -47,8 +47,8 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
 
     packet_ends: (P,) increasing word index where each packet ends; packet_event_ends gets the event count at each
     end. Returns (events, off-sensor drops, time words that moved the time back).
-    The frequent words (ADDR_Y, ADDR_X, TIME_LOW) update the state without branches: every row is written and
-    `n` advances only for an event, because in a real stream their order is too irregular to predict.
+    An ADDR_X row is written before knowing whether it is on the sensor and `n` advances only if it is, so the
+    hottest word takes no data-dependent branch.
     """
     ey = state[_Y]
     low = state[_LOW]
@@ -60,6 +60,7 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
     skipped = state[_SKIPPED]
     now = high | low
     latest = now
+    y_inside = np.int64(ey < height)
     n = 0
     dropped = 0
     backwards = 0
@@ -71,26 +72,24 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
             w = np.int64(words[i])
             i += 1
             code = w >> 12
-            if valid and (code <= ADDR_X or code == TIME_LOW):
-                is_low = np.int64(code == TIME_LOW)
-                is_x = np.int64(code == ADDR_X)
-                low = (w & 0xFFF) if is_low else low
-                now = high | low
-                backwards += is_low & np.int64(now < latest)
-                latest = max(latest, now)
+            if code == ADDR_X and valid:
                 v = w & 0x7FF
-                ey = v if code == ADDR_Y else ey
-                inside = np.int64(v < width) & np.int64(ey < height)
+                inside = np.int64(v < width) & y_inside
                 t[n] = now
                 x[n] = v
                 y[n] = ey
                 p[n] = ((w >> 10) & 2) - 1
-                n += is_x & inside
-                dropped += is_x & (1 - inside)
+                n += inside
+                dropped += 1 - inside
+            elif code == ADDR_Y and valid:
+                ey = w & 0x7FF
+                y_inside = np.int64(ey < height)
             elif code == TIME_LOW:
                 low = w & 0xFFF
-                valid = has_high
                 now = high | low
+                if valid:
+                    backwards += np.int64(now < latest)
+                valid = has_high
                 latest = max(latest, now)
             elif code == TIME_HIGH:
                 th = w & 0xFFF
@@ -177,17 +176,34 @@ class Evt3Decoder:
         each packet end.
         """
         words = np.ascontiguousarray(words, np.uint16)
+        out = empty_events(max_events(words) + 1)
+        n, packet_event_ends = self.decode_into(words, packet_ends, out, 0)
+        return EventArrays(out.t[:n], out.x[:n], out.y[:n], out.p[:n]), packet_event_ends
+
+    def decode_into(self, words: np.ndarray, packet_ends: np.ndarray | None, out: EventArrays, start: int
+                    ) -> tuple[int, np.ndarray]:
+        """Decode into `out` from row `start`, which needs max_events(words) + 1 rows from there (the branch-free
+        path writes one row past the last event). Returns the row after the last event and (P,) int64 rows at
+        each packet end, counted from `start`."""
+        words = np.ascontiguousarray(words, np.uint16)
         ends = np.zeros(0, np.int64) if packet_ends is None else np.ascontiguousarray(packet_ends, np.int64)
-        bound = _max_events(words) + 1  # the branch-free path writes one row past the last event
-        t = np.empty(bound, np.int64)
-        x = np.empty(bound, np.uint16)
-        y = np.empty(bound, np.uint16)
-        p = np.empty(bound, np.int8)
         packet_event_ends = np.empty(len(ends), np.int64)
-        n, dropped, backwards = _decode(words, ends, self.width, self.height, self._state, t, x, y, p, packet_event_ends)
+        n, dropped, backwards = _decode(words, ends, self.width, self.height, self._state, out.t[start:],
+                                        out.x[start:], out.y[start:], out.p[start:], packet_event_ends)
         self.dropped_off_sensor += int(dropped)
         self.time_steps_back += int(backwards)
-        return EventArrays(t[:n], x[:n], y[:n], p[:n]), packet_event_ends
+        return start + int(n), packet_event_ends
+
+
+def max_events(words: np.ndarray) -> int:
+    """Upper bound of the events a (W,) uint16 word stream holds."""
+    return int(_max_events(np.ascontiguousarray(words, np.uint16)))
+
+
+def empty_events(rows: int) -> EventArrays:
+    """Uninitialised (rows,) event arrays in the format's dtypes."""
+    return EventArrays(np.empty(rows, np.int64), np.empty(rows, np.uint16), np.empty(rows, np.uint16),
+                       np.empty(rows, np.int8))
 
 
 @numba.njit(cache=True, nogil=True)

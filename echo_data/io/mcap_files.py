@@ -3,6 +3,10 @@
 Messages are read in file order with mcap's StreamReader, so a recording whose writer was killed (no footer, no
 summary, a half-written last chunk) reads up to its last complete record; `ReadStats` says how many bytes were
 past that point. Topics are listed from the summary when the file has one, else by reading the file.
+
+Chunks are decompressed whole and their records walked here with struct offsets: a message's data comes out as a
+memoryview of the decompressed chunk instead of a copy read through mcap's per-field stream (the messages of an
+event topic arrive ~1000 times a second, and that stream was half of the read time).
 """
 from __future__ import annotations
 
@@ -13,10 +17,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError, UnsupportedCompressionError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader
+
+try:  # mcap's own optional decompressors
+    import zstandard
+except ImportError:
+    zstandard = None
+try:
+    import lz4.frame as lz4
+except ImportError:
+    lz4 = None
 
 from echo_data.store.errors import DatasetError
 
@@ -56,6 +71,44 @@ class ReadStats:
         return self.size - self.bytes_read
 
 
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _chunk_bytes(chunk: Chunk) -> bytes:
+    if chunk.compression == "":
+        return chunk.data
+    if chunk.compression == "zstd" and zstandard is not None:
+        return zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    if chunk.compression == "lz4" and lz4 is not None:
+        return lz4.decompress(chunk.data)
+    raise UnsupportedCompressionError(chunk.compression)
+
+
+def chunk_records(chunk: Chunk) -> list:
+    """The Schema, Channel and Message records of one chunk, in order; a Message's data is a memoryview of the
+    decompressed chunk. Raises (struct.error, McapError, ValueError) on a chunk that does not parse."""
+    data = _chunk_bytes(chunk)
+    view = memoryview(data)
+    size = len(data)
+    records = []
+    pos = 0
+    while pos < size:
+        opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+        start = pos + _RECORD_HEAD.size
+        pos = start + length
+        if pos > size:
+            raise McapError(f"a record of {length} bytes runs past the end of its chunk")
+        if opcode == Opcode.MESSAGE:
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, start)
+            records.append(Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
+                                   publish_time=publish_time, data=view[start + _MESSAGE_HEAD.size: pos]))
+        elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
+            stream = ReadDataStream(io.BytesIO(data[start:pos]))
+            records.append((Channel if opcode == Opcode.CHANNEL else Schema).read(stream))
+    return records
+
+
 def _records(f: io.BufferedReader, stats: ReadStats, on_bytes) -> Iterator:
     """Records of an open file in order, chunks broken up; stops quietly at the first unreadable byte."""
     stream = StreamReader(f, emit_chunks=True, record_size_limit=None)
@@ -63,7 +116,7 @@ def _records(f: io.BufferedReader, stats: ReadStats, on_bytes) -> Iterator:
     while True:
         try:
             record = next(records)
-            inner = breakup_chunk(record) if isinstance(record, Chunk) else [record]
+            inner = chunk_records(record) if isinstance(record, Chunk) else [record]
         except StopIteration:
             break
         except Exception as exc:  # any parse failure past this point means the rest of the file is unreadable
@@ -94,9 +147,11 @@ def _describe_cut(f: io.BufferedReader, stats: ReadStats) -> None:
             stats.cut_chunk_span_ns = struct.unpack_from("<QQ", head, 9)
 
 
-def list_topics(files: list[Path]) -> dict[str, str]:
-    """topic -> message type of every channel with a schema, from the summaries (or a full read where missing)."""
+def list_topics(files: list[Path]) -> tuple[dict[str, str], dict[str, int]]:
+    """(topic -> message type of every channel with a schema, topic -> message count where the summaries say), from
+    the summaries (or a full read where missing)."""
     topics: dict[str, str] = {}
+    counts: dict[str, int] = {}
     for path in files:
         with open(path, "rb") as f:
             summary = None
@@ -105,10 +160,13 @@ def list_topics(files: list[Path]) -> dict[str, str]:
             except Exception:  # no footer / summary: a truncated recording, listed by reading it
                 summary = None
             if summary is not None and summary.channels:
+                message_counts = summary.statistics.channel_message_counts if summary.statistics else {}
                 for channel in summary.channels.values():
                     schema = summary.schemas.get(channel.schema_id)
                     if schema is not None:
                         topics.setdefault(channel.topic, schema.name)
+                    if channel.id in message_counts:
+                        counts[channel.topic] = counts.get(channel.topic, 0) + message_counts[channel.id]
                 continue
             f.seek(0)
             schemas: dict[int, str] = {}
@@ -117,12 +175,13 @@ def list_topics(files: list[Path]) -> dict[str, str]:
                     schemas[record.id] = record.name
                 elif isinstance(record, Channel) and record.schema_id in schemas:
                     topics.setdefault(record.topic, schemas[record.schema_id])
-    return topics
+    return topics, counts
 
 
 def read_messages(files: list[Path], topics: set[str], stats: list[ReadStats], on_bytes=lambda n: None
                   ) -> Iterator[tuple[str, int, bytes]]:
-    """(topic, log_time ns, CDR bytes) of every message on `topics`, file after file, in file order.
+    """(topic, log_time ns, CDR bytes as a memoryview) of every message on `topics`, file after file, in file
+    order. A view may point into a whole decompressed chunk: copy what is kept.
 
     Appends one ReadStats per file to `stats` (filled in as the file is read); on_bytes(n) reports progress.
     """

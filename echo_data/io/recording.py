@@ -95,9 +95,9 @@ class Recording:
 def read_recording(files: list[Path], choice: TopicChoice, on_bytes=lambda n: None) -> Recording:
     """Read and decode the chosen topics of one recording (its files in order). Raises DatasetError."""
     where = files[0] if len(files) == 1 else files[0].parent
-    topics = list_topics(files)
+    topics, counts = list_topics(files)
     chosen = select_topics(topics, choice, where)
-    events = EventTopicDecoder(topics[chosen["events"]])
+    events = EventTopicDecoder(topics[chosen["events"]], counts.get(chosen["events"]))
     image_type = topics[chosen["image"]]
     joints = JointSeries() if chosen["joints"] else None
     pose = PoseSeries() if chosen["pose"] else None
@@ -113,7 +113,8 @@ def read_recording(files: list[Path], choice: TopicChoice, on_bytes=lambda n: No
             if topic == chosen["events"]:
                 events.add(data, log_time)
             elif topic == chosen["image"]:
-                frames.append(image_stamp_and_rgb(image_type, data, log_time))
+                stamp, rgb = image_stamp_and_rgb(image_type, data, log_time)
+                frames.append((stamp, rgb.copy() if rgb.base is not None else rgb))  # a view holds its whole chunk
             elif topic == chosen["joints"]:
                 joints.add(data, log_time)
             elif topic == chosen["pose"]:

@@ -173,14 +173,14 @@ def check_episode(ep: Episode, rgb_size: tuple[int, int], event_size: tuple[int,
     if ep.keystep_target_pos.shape != (k, 3) or ep.keystep_target_quat.shape != (k, 4) or ep.keystep_gripper.shape != (k,):
         raise ValueError(f"{name}: keystep targets must be (K, 3), (K, 4) and (K,) with K = {k}")
     ev = ep.events
-    if len(ev):
-        if np.any(np.diff(ev.t) < 0):
+    if len(ev):  # comparisons without temporaries the size of the events (imports hand over ~10^8)
+        if np.less(ev.t[1:], ev.t[:-1]).any():
             raise ValueError(f"{name}: events must be sorted by t")
         if ev.t[0] < ep.t_us[0]:
             raise ValueError(f"{name}: events start before the first frame")
         if ev.x.max() >= event_size[1] or ev.y.max() >= event_size[0]:
             raise ValueError(f"{name}: event coordinates outside the {event_size[1]}x{event_size[0]} sensor")
-        if not np.all(np.abs(ev.p.astype(np.int16)) == 1):
+        if np.count_nonzero(ev.p == 1) + np.count_nonzero(ev.p == -1) != len(ev):
             raise ValueError(f"{name}: event polarity must be +1 or -1")
 
 
