@@ -67,13 +67,19 @@ def test_keystep_quaternions_point_the_fingers_down():
 
 
 def test_wrist_camera_keeps_or_loses_sight_of_the_target():
-    """Every task sees its target at some keystep; in plants the pot leaves the view while the can is grasped."""
+    """Every task sees its target at some keystep; in plants the pot leaves the view while the can is grasped; toilet
+    and umbrella start parked beside the workspace, out of sight of the target until the approach."""
     for name in TASKS:
         share = demo_of(name)[0].keystep_target_share
         assert share.max() > 0.01, (name, share)
     plants = demo_of("plants")[0]
     by_label = dict(zip(plants.keystep_labels, plants.keystep_target_share))
     assert by_label["start"] > 0.01 and by_label["grasp handle"] < 0.005, by_label
+    for name, first_seen in (("toilet", "above panel"), ("umbrella", "above handle")):
+        demo = demo_of(name)[0]
+        share = demo.keystep_target_share
+        seen = demo.keystep_labels.index(first_seen)
+        assert share[:seen].max() == 0.0 and share[seen:].min() > 0.005, (name, dict(zip(demo.keystep_labels, share)))
 
 
 @pytest.mark.parametrize("name", list(TASKS))

@@ -137,7 +137,7 @@ class WristEnv(ManipulationEnv):
         visible = (m.geom_rgba[:, 3] > 0) & (m.geom_group == 1)
         self._mesh_geoms = np.flatnonzero(visible & (m.geom_type == mujoco.mjtGeom.mjGEOM_MESH))
         self.task.bind(self.sim)
-        robot.init_qpos = HOME_QPOS
+        robot.init_qpos = HOME_QPOS + np.deg2rad([self.task.start_turn_deg, 0, 0, 0, 0, 0, 0])
 
     def _reset_internal(self):
         super()._reset_internal()

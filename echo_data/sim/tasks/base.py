@@ -65,6 +65,9 @@ class Task(ABC):
     def success(self, env) -> bool: ...
 
     target_geoms: set[int]  # geom ids of the object the task acts on, set by `bind`
+    # The arm starts with its base joint turned this far (deg, + = to the robot's left) from the home pose: the wrist
+    # camera begins looking at bare table beside the workspace and the plan's first approach brings the target in.
+    start_turn_deg: float = 0.0
 
     def after_substep(self, sim) -> None:
         """Scripted effects between physics substeps (none by default)."""

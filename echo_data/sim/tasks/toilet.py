@@ -1,4 +1,5 @@
-"""toilet: put the toilet seat down. The toilet stands side-on, so the sweep runs across the robot's view."""
+"""toilet: put the toilet seat down. The toilet stands side-on, so the sweep runs across the robot's view; the arm
+starts parked beside the workspace."""
 from __future__ import annotations
 
 from echo_data.sim.assets.toilet import SEAT_BODY, SEAT_JOINT, TOILET_BODY, ToiletSize, toilet_asset
@@ -11,7 +12,8 @@ SIZE = ToiletSize()
 class ToiletTask(PushToCloseTask):
     name = "toilet"
     instruction = "put the toilet seat down"
-    ranges = {"toilet": PoseRange(x=(-0.02, 0.08), y=(-0.14, -0.02), yaw_deg=(70, 110))}
+    ranges = {"toilet": PoseRange(x=(-0.06, 0.10), y=(-0.20, 0.06), yaw_deg=(55, 125))}
+    start_turn_deg = 60.0  # the arm starts parked to the left: the seat is out of the wrist view until the approach
     object_name, body, panel_body, joint = "toilet", TOILET_BODY, SEAT_BODY, SEAT_JOINT
     panel = HingedPanel(hinge=SIZE.hinge_local, axis=(0, -1, 0), closed_dir=(1, 0, 0), closed_normal=(0, 0, 1))
     open_deg = SIZE.seat_up_deg

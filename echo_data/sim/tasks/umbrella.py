@@ -1,4 +1,5 @@
-"""umbrella: take the umbrella out of the umbrella stand. Grasp the handle from above, lift it clear, carry it off."""
+"""umbrella: take the umbrella out of the umbrella stand. From a parked start beside the workspace, grasp the handle
+from above, lift it clear, carry it off."""
 from __future__ import annotations
 
 import numpy as np
@@ -19,6 +20,7 @@ class UmbrellaTask(Task):
     success_rule = "umbrella's lowest point above the stand's rim while both fingers hold it"
     ranges = {"stand": PoseRange(x=(-0.04, 0.08), y=(-0.12, 0.12), yaw_deg=(-45, 45))}
     num_waypoints = 5
+    start_turn_deg = 60.0  # the arm starts parked to the left: the stand comes into the wrist view on the approach
 
     def build(self):
         return stand_asset(SIZE).extend(umbrella_asset(SIZE))
