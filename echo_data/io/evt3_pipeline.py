@@ -17,7 +17,7 @@ import numpy as np
 from echo_data.io.evt3 import Evt3Decoder, empty_events, max_events
 from echo_data.store.episode import EventArrays
 
-BATCH_WORDS = 1 << 20  # 2 MiB of words: ~1 ms of a busy sensor's packets per batch, many batches per second read
+BATCH_WORDS = 1 << 20  # 2 MiB of words, ~0.4 M events: per-batch costs vanish, and the first batch arrives early
 
 
 class Evt3Pipeline:
