@@ -28,7 +28,8 @@ METRICS = "metrics.jsonl"  # one line per logged step
 HELDOUT = "heldout.json"  # the held-out report
 
 
-def _atomic_save(tensors: dict[str, torch.Tensor], path: Path, metadata: dict[str, str]) -> None:
+def atomic_save(tensors: dict[str, torch.Tensor], path: Path, metadata: dict[str, str]) -> None:
+    """Write a safetensors file under a temporary name and rename it: a kill never leaves a partial checkpoint."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     save_file({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, str(tmp), metadata=metadata)
     os.replace(tmp, path)
@@ -43,9 +44,9 @@ def save_checkpoint(run: Path, step: int, model: torch.nn.Module, optimizer: tor
         for key, value in state.items():
             tensors[f"optimizer/{index}/{key}"] = value if torch.is_tensor(value) else torch.tensor(value)
     meta = {"step": str(step), "config": json.dumps(to_dict(config))}
-    _atomic_save(tensors, run / CHECKPOINT, meta)
+    atomic_save(tensors, run / CHECKPOINT, meta)
     encoder = {k.removeprefix("encoder."): v for k, v in model.state_dict().items() if k.startswith("encoder.")}
-    _atomic_save(encoder, run / ENCODER, {"step": str(step), "config": json.dumps(to_dict(config.encoder))})
+    atomic_save(encoder, run / ENCODER, {"step": str(step), "config": json.dumps(to_dict(config.encoder))})
 
 
 def load_checkpoint(run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer) -> int:

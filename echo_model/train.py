@@ -124,7 +124,9 @@ def _check_resumable(path: Path, old: dict, new: dict) -> None:
                            "resume with the original flags and datasets, or pass another --out for a new run")
 
 
-def _prepare_run(out: Path, record: dict, resume: bool) -> None:
+def prepare_run(out: Path, record: dict, resume: bool) -> None:
+    """Create the run directory and write `record` as its run.json; a directory holding a run is continued only with
+    `resume`, and only if `record` matches it. Raises DatasetError naming the directory."""
     run_json = out / RUN_JSON
     if out.exists() and not out.is_dir():
         raise DatasetError(out, "is a file, not a run directory", "pass a directory to --out")
@@ -141,7 +143,7 @@ def _prepare_run(out: Path, record: dict, resume: bool) -> None:
     os.replace(tmp, run_json)
 
 
-def _trim_metrics(path: Path, last_step: int) -> None:
+def trim_metrics(path: Path, last_step: int) -> None:
     """Keep the metric lines of steps <= last_step: those past the checkpoint are recomputed on resume."""
     if not path.is_file():
         return
@@ -216,11 +218,11 @@ def _pretrain(roots, out: Path, model_config: PretrainConfig, train_config: Trai
 
     record = _run_record(roots, train_sel, held_sel, model_config, data_config, train_config)
     if info.main:
-        _prepare_run(out, record, resume)
-    _barrier(info)
+        prepare_run(out, record, resume)
+    barrier(info)
     start = load_checkpoint(out, model, optimizer) if resume and (out / CHECKPOINT).is_file() else 0
     if info.main and resume:
-        _trim_metrics(out / METRICS, start)
+        trim_metrics(out / METRICS, start)
     if info.main and echo is not None:
         enc = model_config.encoder
         echo(f"encoder: {count_parameters(model.encoder) / 1e6:.2f}M parameters (D={enc.dim}, N={enc.num_tokens} "
@@ -243,7 +245,7 @@ def _pretrain(roots, out: Path, model_config: PretrainConfig, train_config: Trai
             report = evaluate_pretrain(model, held_samples, per_rank, train_config.eval_batches, torch_device,
                                        train_config.workers)
             (out / HELDOUT).write_text(json.dumps(report, indent=2) + "\n")
-    _barrier(info)
+    barrier(info)
     seconds = time.perf_counter() - started
     summary = (f"pretrained {step - start} steps (to step {step}) on {train_sel.count()} episodes, "
                f"{len(train_samples)} keystep pairs, loss {_fmt(first_loss)} -> {_fmt(loss_value)}")
@@ -269,7 +271,8 @@ def _mean_over_ranks(terms: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return dict(zip(terms, values / dist.get_world_size()))
 
 
-def _barrier(info: Distributed) -> None:
+def barrier(info: Distributed) -> None:
+    """Wait for every DDP rank (nothing to wait for in a single process)."""
     if info.world_size > 1:
         dist.barrier()
 

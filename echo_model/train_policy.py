@@ -30,7 +30,7 @@ from safetensors.torch import load_file
 from torch.utils.data import DataLoader
 
 from echo_data.store import DatasetError
-from echo_model.checkpoint import CHECKPOINT, HELDOUT, METRICS, _atomic_save, load_checkpoint, load_encoder
+from echo_model.checkpoint import CHECKPOINT, HELDOUT, METRICS, atomic_save, load_checkpoint, load_encoder
 from echo_model.config import TrainConfig, from_dict, to_dict
 from echo_model.data import StreamBatches, split_episodes
 from echo_model.encoder import count_parameters
@@ -38,7 +38,7 @@ from echo_model.evaluate_pretrain import batch_to_device
 from echo_model.policy import EchoPolicy
 from echo_model.policy_config import PolicyConfig, policy_config
 from echo_model.policy_data import PolicySamples, normalization_stats, rot6d_to_matrix
-from echo_model.train import (Distributed, _barrier, _prepare_run, _trim_metrics, cpu_threads,
+from echo_model.train import (Distributed, barrier, prepare_run, trim_metrics, cpu_threads,
                               distributed_from_env, resolve_device, run_steps)
 
 RUN_KIND = "echo-policy"
@@ -54,7 +54,7 @@ def save_policy(run: Path, step: int, model: EchoPolicy, optimizer: torch.optim.
         for key, value in state.items():
             tensors[f"optimizer/{index}/{key}"] = value if torch.is_tensor(value) else torch.tensor(value)
     meta = {"kind": RUN_KIND, "step": str(step), "config": json.dumps(to_dict(model.config))}
-    _atomic_save(tensors, Path(run) / CHECKPOINT, meta)
+    atomic_save(tensors, Path(run) / CHECKPOINT, meta)
 
 
 def load_policy(run: Path | str, device: str | torch.device = "cpu") -> tuple[EchoPolicy, int]:
@@ -228,11 +228,11 @@ def _train(roots, out: Path, config: PolicyConfig, train_config: TrainConfig, en
         "train": to_dict(train_config),
     }))
     if info.main:
-        _prepare_run(out, record, resume)
-    _barrier(info)
+        prepare_run(out, record, resume)
+    barrier(info)
     start = load_checkpoint(out, model, optimizer) if resume and (out / CHECKPOINT).is_file() else 0
     if info.main and resume:
-        _trim_metrics(out / METRICS, start)
+        trim_metrics(out / METRICS, start)
     if info.main and echo is not None:
         trainable = sum(p.numel() for _, p in params)
         echo(f"policy '{config.variant.name}' ({config.mode}, H={config.horizon}): {trainable / 1e6:.2f}M trainable "
@@ -258,7 +258,7 @@ def _train(roots, out: Path, config: PolicyConfig, train_config: TrainConfig, en
             report = evaluate_offline(model, held, per_rank, train_config.eval_batches, torch_device,
                                       train_config.seed)
             (out / HELDOUT).write_text(json.dumps(report, indent=2) + "\n")
-    _barrier(info)
+    barrier(info)
     seconds = time.perf_counter() - started
     summary = (f"trained policy '{config.variant.name}' {step - start} steps (to step {step}) on "
                f"{train_sel.count()} episodes, {len(train_samples)} samples, loss {_fmt(first_loss)} -> "
