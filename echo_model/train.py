@@ -124,7 +124,7 @@ def _check_resumable(path: Path, old: dict, new: dict) -> None:
                            "resume with the original flags and datasets, or pass another --out for a new run")
 
 
-def prepare_run(out: Path, record: dict, resume: bool) -> None:
+def _prepare_run(out: Path, record: dict, resume: bool) -> None:
     """Create the run directory and write `record` as its run.json; a directory holding a run is continued only with
     `resume`, and only if `record` matches it. Raises DatasetError naming the directory."""
     run_json = out / RUN_JSON
@@ -143,7 +143,7 @@ def prepare_run(out: Path, record: dict, resume: bool) -> None:
     os.replace(tmp, run_json)
 
 
-def trim_metrics(path: Path, last_step: int) -> None:
+def _trim_metrics(path: Path, last_step: int) -> None:
     """Keep the metric lines of steps <= last_step: those past the checkpoint are recomputed on resume."""
     if not path.is_file():
         return
@@ -211,18 +211,10 @@ def _pretrain(roots, out: Path, model_config: PretrainConfig, train_config: Trai
     torch.manual_seed(train_config.seed)
     model = EchoPretrainModel(model_config).to(torch_device)
     model.encoder.check_input((per_rank, data_config.bins, *train_samples.event_size))
-    decay = [p for n, p in model.named_parameters() if p.ndim >= 2 and not n.endswith("pos")]
-    no_decay = [p for n, p in model.named_parameters() if p.ndim < 2 or n.endswith("pos")]
-    optimizer = torch.optim.AdamW([{"params": decay, "weight_decay": train_config.weight_decay},
-                                   {"params": no_decay, "weight_decay": 0.0}], lr=train_config.lr)
+    optimizer = adamw(list(model.named_parameters()), train_config)
 
     record = _run_record(roots, train_sel, held_sel, model_config, data_config, train_config)
-    if info.main:
-        prepare_run(out, record, resume)
-    barrier(info)
-    start = load_checkpoint(out, model, optimizer) if resume and (out / CHECKPOINT).is_file() else 0
-    if info.main and resume:
-        trim_metrics(out / METRICS, start)
+    start = open_run(out, record, resume, model, optimizer, info)
     if info.main and echo is not None:
         enc = model_config.encoder
         echo(f"encoder: {count_parameters(model.encoder) / 1e6:.2f}M parameters (D={enc.dim}, N={enc.num_tokens} "
@@ -236,19 +228,17 @@ def _pretrain(roots, out: Path, model_config: PretrainConfig, train_config: Trai
         forward=lambda ddp, batch, step: ddp(batch),
         save=lambda step: save_checkpoint(out, step, model, optimizer, model_config))
 
-    report = None
-    if info.main:
-        if step == start and not (out / CHECKPOINT).is_file():
-            save_checkpoint(out, step, model, optimizer, model_config)
-        if held_sel.count():
-            held_samples = PretrainSamples(held_sel, data_config, seed=train_config.seed, shuffle=False)
-            report = evaluate_pretrain(model, held_samples, per_rank, train_config.eval_batches, torch_device,
-                                       train_config.workers)
-            (out / HELDOUT).write_text(json.dumps(report, indent=2) + "\n")
-    barrier(info)
+    def evaluate_heldout() -> dict:
+        held_samples = PretrainSamples(held_sel, data_config, seed=train_config.seed, shuffle=False)
+        return evaluate_pretrain(model, held_samples, per_rank, train_config.eval_batches, torch_device,
+                                 train_config.workers)
+
+    report = finish_run(info, out, step, start, save=lambda step: save_checkpoint(out, step, model, optimizer,
+                                                                                  model_config),
+                        evaluate=evaluate_heldout if held_sel.count() else None)
     seconds = time.perf_counter() - started
     summary = (f"pretrained {step - start} steps (to step {step}) on {train_sel.count()} episodes, "
-               f"{len(train_samples)} keystep pairs, loss {_fmt(first_loss)} -> {_fmt(loss_value)}")
+               f"{len(train_samples)} keystep pairs, loss {format_loss(first_loss)} -> {format_loss(loss_value)}")
     if report is not None:
         summary += (f"; held-out L_rec {report['model']['rec']:.4f} vs copy {report['copy']['rec']:.4f}, "
                     f"MDC accuracy {report['mdc_accuracy_active']:.3f}")
@@ -260,7 +250,7 @@ def report_table(result: PretrainResult) -> str:
     return format_report(result.report) if result.report is not None else "no held-out episodes (--holdout 0)"
 
 
-def _fmt(value: float | None) -> str:
+def format_loss(value: float | None) -> str:
     return "n/a" if value is None or math.isnan(value) else f"{value:.4f}"
 
 
@@ -271,10 +261,47 @@ def _mean_over_ranks(terms: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return dict(zip(terms, values / dist.get_world_size()))
 
 
-def barrier(info: Distributed) -> None:
+def _barrier(info: Distributed) -> None:
     """Wait for every DDP rank (nothing to wait for in a single process)."""
     if info.world_size > 1:
         dist.barrier()
+
+
+def adamw(named_params: list[tuple[str, torch.nn.Parameter]], config: TrainConfig) -> torch.optim.AdamW:
+    """AdamW over (name, parameter) pairs; biases, norms (ndim < 2) and learned positions (names ending in "pos") get
+    no weight decay."""
+    decay = [p for n, p in named_params if p.ndim >= 2 and not n.endswith("pos")]
+    no_decay = [p for n, p in named_params if p.ndim < 2 or n.endswith("pos")]
+    return torch.optim.AdamW([{"params": decay, "weight_decay": config.weight_decay},
+                              {"params": no_decay, "weight_decay": 0.0}], lr=config.lr)
+
+
+def open_run(out: Path, record: dict, resume: bool, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+             info: Distributed) -> int:
+    """Create (or, with `resume`, check and continue) the run directory on rank 0, load its checkpoint into every
+    rank and drop metric lines past it; returns the step to start from."""
+    if info.main:
+        _prepare_run(out, record, resume)
+    _barrier(info)
+    start = load_checkpoint(out, model, optimizer) if resume and (out / CHECKPOINT).is_file() else 0
+    if info.main and resume:
+        _trim_metrics(out / METRICS, start)
+    return start
+
+
+def finish_run(info: Distributed, out: Path, step: int, start: int, save: Callable[[int], None],
+               evaluate: Callable[[], dict] | None) -> dict | None:
+    """After the last step: rank 0 saves a checkpoint if the run wrote none, and writes `evaluate()`'s held-out
+    report to heldout.json (None without held-out episodes); every rank waits for it."""
+    report = None
+    if info.main:
+        if step == start and not (out / CHECKPOINT).is_file():
+            save(step)
+        if evaluate is not None:
+            report = evaluate()
+            (out / HELDOUT).write_text(json.dumps(report, indent=2) + "\n")
+    _barrier(info)
+    return report
 
 
 def run_steps(model: torch.nn.Module, optimizer: torch.optim.Optimizer, samples, clip_params, train_config: TrainConfig,

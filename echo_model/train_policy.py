@@ -16,7 +16,6 @@ so a resumed run ends where an uninterrupted one would. DDP under torchrun as in
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +29,7 @@ from safetensors.torch import load_file
 from torch.utils.data import DataLoader
 
 from echo_data.store import DatasetError
-from echo_model.checkpoint import CHECKPOINT, HELDOUT, METRICS, atomic_save, load_checkpoint, load_encoder
+from echo_model.checkpoint import CHECKPOINT, atomic_save, load_encoder
 from echo_model.config import TrainConfig, from_dict, to_dict
 from echo_model.data import StreamBatches, split_episodes
 from echo_model.encoder import count_parameters
@@ -38,8 +37,8 @@ from echo_model.evaluate_pretrain import batch_to_device
 from echo_model.policy import EchoPolicy
 from echo_model.policy_config import PolicyConfig, policy_config
 from echo_model.policy_data import PolicySamples, normalization_stats, rot6d_to_matrix
-from echo_model.train import (Distributed, barrier, prepare_run, trim_metrics, cpu_threads,
-                              distributed_from_env, resolve_device, run_steps)
+from echo_model.train import (Distributed, adamw, cpu_threads, distributed_from_env, finish_run, format_loss,
+                              open_run, resolve_device, run_steps)
 
 RUN_KIND = "echo-policy"
 
@@ -212,10 +211,7 @@ def _train(roots, out: Path, config: PolicyConfig, train_config: TrainConfig, en
         model.encoder.check_input((1, 6, *train_samples.event_size))
     model = model.to(torch_device)
     params = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
-    decay = [p for n, p in params if p.ndim >= 2 and not n.endswith("pos")]
-    no_decay = [p for n, p in params if p.ndim < 2 or n.endswith("pos")]
-    optimizer = torch.optim.AdamW([{"params": decay, "weight_decay": train_config.weight_decay},
-                                   {"params": no_decay, "weight_decay": 0.0}], lr=train_config.lr)
+    optimizer = adamw(params, train_config)
 
     record = json.loads(json.dumps({  # tuples as lists, as read back from run.json
         "kind": RUN_KIND,
@@ -227,12 +223,7 @@ def _train(roots, out: Path, config: PolicyConfig, train_config: TrainConfig, en
                  else None, "rgb_size": list(train_samples.rgb_size), "event_size": list(train_samples.event_size)},
         "train": to_dict(train_config),
     }))
-    if info.main:
-        prepare_run(out, record, resume)
-    barrier(info)
-    start = load_checkpoint(out, model, optimizer) if resume and (out / CHECKPOINT).is_file() else 0
-    if info.main and resume:
-        trim_metrics(out / METRICS, start)
+    start = open_run(out, record, resume, model, optimizer, info)
     if info.main and echo is not None:
         trainable = sum(p.numel() for _, p in params)
         echo(f"policy '{config.variant.name}' ({config.mode}, H={config.horizon}): {trainable / 1e6:.2f}M trainable "
@@ -249,20 +240,16 @@ def _train(roots, out: Path, config: PolicyConfig, train_config: TrainConfig, en
         forward=lambda ddp, batch, step: ddp(batch, step), save=lambda step: save_policy(out, step, model, optimizer),
         before_step=reseed_flow_noise)
 
-    report = None
-    if info.main:
-        if step == start and not (out / CHECKPOINT).is_file():
-            save_policy(out, step, model, optimizer)
-        if held_sel.count():
-            held = PolicySamples(held_sel, config, seed=train_config.seed, shuffle=False)
-            report = evaluate_offline(model, held, per_rank, train_config.eval_batches, torch_device,
-                                      train_config.seed)
-            (out / HELDOUT).write_text(json.dumps(report, indent=2) + "\n")
-    barrier(info)
+    def evaluate_heldout() -> dict:
+        held = PolicySamples(held_sel, config, seed=train_config.seed, shuffle=False)
+        return evaluate_offline(model, held, per_rank, train_config.eval_batches, torch_device, train_config.seed)
+
+    report = finish_run(info, out, step, start, save=lambda step: save_policy(out, step, model, optimizer),
+                        evaluate=evaluate_heldout if held_sel.count() else None)
     seconds = time.perf_counter() - started
     summary = (f"trained policy '{config.variant.name}' {step - start} steps (to step {step}) on "
-               f"{train_sel.count()} episodes, {len(train_samples)} samples, loss {_fmt(first_loss)} -> "
-               f"{_fmt(loss_value)}")
+               f"{train_sel.count()} episodes, {len(train_samples)} samples, loss {format_loss(first_loss)} -> "
+               f"{format_loss(loss_value)}")
     if report is not None:
         p, m = report["policy"], report["mean action"]
         summary += (f"; held-out position error {1000 * p['position_m']:.1f} mm vs {1000 * m['position_m']:.1f} mm "
@@ -270,6 +257,3 @@ def _train(roots, out: Path, config: PolicyConfig, train_config: TrainConfig, en
     summary += f"; {seconds:.0f} s; run in {out}"
     return PolicyResult(model, step, loss_value, report, seconds, summary)
 
-
-def _fmt(value: float | None) -> str:
-    return "n/a" if value is None or math.isnan(value) else f"{value:.4f}"
