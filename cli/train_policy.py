@@ -5,6 +5,7 @@ from pathlib import Path
 
 import typer
 
+from cli import train_flags
 from cli.common import user_errors
 
 
@@ -21,18 +22,18 @@ def register(app: typer.Typer) -> None:
         dense_keysteps: bool = typer.Option(False, "--dense-keysteps", help="keystep mode: every frame is a sample "
                                             "aimed at the next keystep (ours; the paper samples keystep frames only)"),
         preset: str = typer.Option("tiny", "--preset", help="model preset: tiny (CPU) or base (GPU)"),
-        steps: int = typer.Option(20_000, "--steps", help="optimizer steps in total (a resumed run continues to this)"),
+        steps: int = train_flags.STEPS,
         batch_size: int = typer.Option(32, "--batch-size", help="global batch, split over DDP ranks"),
-        lr: float = typer.Option(1e-4, "--lr", help="AdamW learning rate after warmup"),
-        warmup_steps: int = typer.Option(500, "--warmup-steps", help="linear learning-rate warmup"),
-        device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N"),
-        resume: bool = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint"),
-        workers: int = typer.Option(2, "--workers", help="DataLoader worker processes"),
-        threads: int = typer.Option(0, "--threads", help="torch threads on CPU (0: the cores the workers leave free)"),
+        lr: float = train_flags.LR,
+        warmup_steps: int = train_flags.WARMUP_STEPS,
+        device: str = train_flags.DEVICE,
+        resume: bool = train_flags.RESUME,
+        workers: int = train_flags.WORKERS,
+        threads: int = train_flags.THREADS,
         seed: int = typer.Option(0, "--seed", help="seeds the model init, the sample stream and the flow noise"),
-        holdout: float = typer.Option(0.2, "--holdout", help="fraction of each dataset's episodes (last ids) held out"),
-        checkpoint_every: int = typer.Option(500, "--checkpoint-every", help="steps between checkpoints"),
-        eval_batches: int = typer.Option(20, "--eval-batches", help="held-out batches in the final report"),
+        holdout: float = train_flags.HOLDOUT,
+        checkpoint_every: int = train_flags.CHECKPOINT_EVERY,
+        eval_batches: int = train_flags.EVAL_BATCHES,
     ) -> None:
         """Train the prefix-expert flow-matching policy (one Table I variant) on keystep or chunk samples."""
         from echo_model.config import TrainConfig
