@@ -78,10 +78,32 @@ def test_time_high_wrap_and_jitter():
     dec = Evt3Decoder(8, 8)
     ev, _ = dec.decode(np.array(words, np.uint16))
     assert ev.t.tolist() == [(4095 << 12) | 4095, 4090 << 12, WRAP_US + 1, 2 * WRAP_US + (1 << 12) + 2]
-    assert dec.time_steps_back == 2  # the jitter: TIME_HIGH back, then TIME_LOW 0 below the time before it
+    assert dec.events_out_of_order == 1  # the jitter: the second event is earlier than the first
+    dec = Evt3Decoder(8, 8)
+    dec.decode(np.array([word(0x8, 7), word(0x6, 9), word(0x2, 0), word(0x8, 6), word(0x2, 1)], np.uint16))
+    assert dec.events_out_of_order == 1  # a TIME_HIGH step back alone makes the next event earlier
     dec = Evt3Decoder(8, 8)
     dec.decode(np.array([word(0x8, 7), word(0x6, 9), word(0x8, 6), word(0x2, 1)], np.uint16))
-    assert dec.time_steps_back == 1  # a TIME_HIGH step back alone makes the next event earlier
+    assert dec.events_out_of_order == 0  # ... but not when no event came before
+
+
+def test_sorted_stream_is_known_sorted_across_time_high_steps():
+    """A TIME_HIGH pairs the new high bits with the previous (large) low bits until its TIME_LOW: that passing time
+    carries no event and must not count as a step back, or every real stream would look unsorted."""
+    rng = np.random.default_rng(3)
+    n = 50_000
+    t = np.sort(rng.integers(0, 3 * WRAP_US // 2, n))  # ~6000 TIME_HIGH periods and a wrap
+    ev = EventArrays(t, rng.integers(0, 64, n).astype(np.uint16), rng.integers(0, 64, n).astype(np.uint16),
+                     np.where(rng.random(n) < 0.5, 1, -1).astype(np.int8))
+    words = Evt3Encoder().encode(ev)
+    dec = Evt3Decoder(64, 64)
+    for part in np.array_split(words, 7):  # state, the latest time included, carries over between calls
+        dec.decode(part)
+    assert dec.events_out_of_order == 0
+    assert t[-1] & 0xFFF > 0
+    back = Evt3Decoder(64, 64)
+    out, _ = back.decode(np.concatenate([words, np.array([word(0x6, (t[-1] - 1) & 0xFFF), word(0x2, 5)], np.uint16)]))
+    assert out.t[-1] == t[-1] - 1 and back.events_out_of_order == 1  # one event 1 us before the last
 
 
 def test_off_sensor_events_dropped_and_counted():

@@ -2,12 +2,15 @@
 import json
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
+import zarr
 
 from echo_data.store import Dataset, DatasetError, DatasetWriter, StageConflict
+from echo_data.store.arrays import array_metadata, write_arrays
 from echo_data.store.export_schemas import schema_files
 from echo_data.store.stages import begin_stage, shard_has_stage, write_shard_array
 from echo_data.store.synthetic import synthetic_config, synthetic_dataset, synthetic_episode
@@ -63,6 +66,29 @@ print(json.dumps({{"echo": any(m.startswith('echo_data') for m in sys.modules), 
     assert out["n"] == n and out["offsets_last"] == n
     assert out["psum"] == int(e2.events.p.sum(dtype=np.int64) + e3.events.p.sum(dtype=np.int64))
     assert out["tsum"] == int(e2.events.t.sum() + e3.events.t.sum())
+
+
+@pytest.mark.parametrize("dtype", ["uint8", "int8", "uint16", "int64", "float16", "float32"])
+def test_arrays_are_written_as_zarr_writes_them(tmp_path, dtype):
+    """Our zarr.json is zarr 3.1's for the same array (groups included), zarr reads our chunks back (the edge chunk
+    padded), and writing the chunks on threads gives the same files."""
+    shape = (10, 3, 2)
+    ref = zarr.open_group(str(tmp_path / "ref.zarr"), mode="w", zarr_format=3)
+    ref.create_array("a/b", shape=shape, dtype=dtype, chunks=(4, 3, 2), compressors=None, filters=None, fill_value=0,
+                     attributes={"k": 1})
+    meta = {n: json.loads((tmp_path / "ref.zarr" / n).read_text()) for n in ("zarr.json", "a/zarr.json", "a/b/zarr.json")}
+    assert array_metadata(shape, dtype, 4, {"k": 1}) == meta["a/b/zarr.json"]
+    data = (np.arange(60).reshape(shape) % 100 - 20).astype(dtype)
+    write_arrays(tmp_path / "ours.zarr", [("a/b", data, 4)], {"k": 1})
+    with ThreadPoolExecutor(2) as pool:
+        write_arrays(tmp_path / "threads.zarr", [("a/b", data, 4)], {"k": 1}, pool)
+    for name, want in meta.items():
+        assert json.loads((tmp_path / "ours.zarr" / name).read_text()) == want
+    got = zarr.open_array(str(tmp_path / "ours.zarr" / "a/b"), mode="r")
+    assert np.array_equal(got[:], data) and dict(got.attrs) == {"k": 1}
+    files = sorted(p.relative_to(tmp_path / "ours.zarr") for p in (tmp_path / "ours.zarr").rglob("*") if p.is_file())
+    assert len(files) == 6  # 2 groups, the array, 3 chunks
+    assert all((tmp_path / "ours.zarr" / f).read_bytes() == (tmp_path / "threads.zarr" / f).read_bytes() for f in files)
 
 
 def test_event_windows_match_brute_force(dataset):
@@ -137,6 +163,33 @@ def test_bad_episodes_are_refused_before_writing(tmp_path):
     ep.keystep_frame = ep.keystep_frame[::-1].copy()
     writer = DatasetWriter(tmp_path / "ds", synthetic_config(0, 40, 64, 64, 5), (64, 64), (64, 64))
     with pytest.raises(ValueError, match="keystep_frame"):
+        writer.write_shard([ep])
+    assert not list((tmp_path / "ds" / "shards").iterdir())
+
+
+@pytest.mark.parametrize("fault, message", [
+    ("order", "events must be sorted by t"), ("start", "events start before the first frame"),
+    ("sensor", "event coordinates outside the 64x64 sensor"), ("polarity", "event polarity must be"),
+])
+def test_bad_events_are_refused_at_any_block(tmp_path, monkeypatch, fault, message):
+    """Events are checked block by block on threads: a fault right at a block edge, or in the last block, is found."""
+    import echo_data.store.writer as writer_module
+
+    monkeypatch.setattr(writer_module, "EVENT_CHECK_ROWS", 7)
+    ep = synthetic_episode(0, 0)
+    ev = ep.events
+    assert len(ev) > 30
+    edge = 7 * (len(ev) // 14)
+    if fault == "order":
+        ev.t[edge] = ev.t[edge - 1] - 1  # the first row of a block before the last of the one before
+    elif fault == "start":
+        ev.t[0] = ep.t_us[0] - 1
+    elif fault == "sensor":
+        ev.x[-1] = 64
+    else:
+        ev.p[edge] = 0
+    writer = DatasetWriter(tmp_path / "ds", synthetic_config(0, 40, 64, 64, 5), (64, 64), (64, 64))
+    with pytest.raises(ValueError, match=message):
         writer.write_shard([ep])
     assert not list((tmp_path / "ds" / "shards").iterdir())
 

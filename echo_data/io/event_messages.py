@@ -14,7 +14,7 @@ A header stamp of 0 (publisher left it unset) is replaced by the message's log t
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,7 +32,7 @@ class EventStream:
 
     events.t: int64 in units of `t_unit_ns` (1000 for evt3, whose sensor counts us; 1 otherwise), in stream order;
     host time in ns = t * t_unit_ns + offset_ns. width, height: sensor size in pixels. `sorted` is True when the
-    times are known not to decrease (an evt3 stream whose time never stepped back); else check.
+    times are known not to decrease (an evt3 stream with no event timed before an earlier one); else check.
     """
 
     encoding: str
@@ -48,17 +48,13 @@ class EventStream:
     dropped_off_sensor: int = 0
     untimed_words: int = 0
 
-    _in_host_us: bool = field(default=False, repr=False)
-
-    def host_us(self) -> np.ndarray:
-        """(N,) int64 host time of every event in us (floored). For evt3 this is events.t itself, shifted in place
-        on the first call (saves a pass and a copy of the largest array)."""
-        if self.t_unit_ns != 1000:
-            return (self.events.t + self.offset_ns) // 1000
-        if not self._in_host_us:  # floor((1000 t + offset) / 1000) = t + floor(offset / 1000)
-            self.events.t += self.offset_ns // 1000
-            self._in_host_us = True
-        return self.events.t
+    def host_us(self) -> tuple[np.ndarray, int]:
+        """(t, shift): every event's host time in us (floored) is t + shift, with t an (N,) int64 array the caller
+        may change in place. For evt3, t is events.t itself and shift = floor(offset / 1000) (exact, as t counts
+        whole us): no pass over the largest array, and the caller folds the shift into its own."""
+        if self.t_unit_ns == 1000:
+            return self.events.t, self.offset_ns // 1000
+        return (self.events.t + self.offset_ns) // 1000, 0  # t in ns
 
 
 class EventTopicDecoder:
@@ -140,7 +136,7 @@ class EventTopicDecoder:
             lag = stamps[has] - events.t[ends[has] - 1] * 1000
             offset = int(lag.min()) if len(lag) else 0
             return EventStream("evt3", self.width, self.height, events, 1000, offset, "sensor", packets,
-                               sorted=decoder.time_steps_back == 0,
+                               sorted=decoder.events_out_of_order == 0,
                                latency_ns=int(np.median(lag - offset)) if len(lag) else 0,
                                dropped_off_sensor=decoder.dropped_off_sensor, untimed_words=decoder.skipped_words)
         events = EventArrays.concatenate(self._parts).typed()

@@ -29,7 +29,7 @@ _BACKWARD_JITTER = 10  # TIME_HIGH steps back that are not a wrap (event_camera_
 _HIGH_STEP = 2048  # longest gap, in TIME_HIGH steps, the encoder leaves between two TIME_HIGH words
 
 # decoder state slots
-_Y, _LOW, _HIGH, _BASE, _POL, _HAS_HIGH, _VALID, _SKIPPED = range(8)
+_Y, _LOW, _HIGH, _BASE, _POL, _HAS_HIGH, _VALID, _SKIPPED, _LATEST = range(9)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -46,9 +46,10 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
     """Decode `words`, writing events into t/x/y/p (sized by an upper bound, plus one spare row).
 
     packet_ends: (P,) increasing word index where each packet ends; packet_event_ends gets the event count at each
-    end. Returns (events, off-sensor drops, time words that moved the time back).
+    end. Returns (events, off-sensor drops, events timed before an event decoded earlier).
     An ADDR_X row is written before knowing whether it is on the sensor and `n` advances only if it is, so the
-    hottest word takes no data-dependent branch.
+    hottest word takes no data-dependent branch. Order is checked per event, not per time word: a TIME_HIGH pairs
+    the new high bits with the old low bits until its TIME_LOW arrives, a time no event carries.
     """
     ey = state[_Y]
     low = state[_LOW]
@@ -58,8 +59,8 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
     has_high = state[_HAS_HIGH]
     valid = state[_VALID]
     skipped = state[_SKIPPED]
+    latest = state[_LATEST]
     now = high | low
-    latest = now
     y_inside = np.int64(ey < height)
     n = 0
     dropped = 0
@@ -81,16 +82,15 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
                 p[n] = ((w >> 10) & 2) - 1
                 n += inside
                 dropped += 1 - inside
+                backwards += inside & np.int64(now < latest)
+                latest = max(latest, now * inside)
             elif code == ADDR_Y and valid:
                 ey = w & 0x7FF
                 y_inside = np.int64(ey < height)
             elif code == TIME_LOW:
                 low = w & 0xFFF
                 now = high | low
-                if valid:
-                    backwards += np.int64(now < latest)
                 valid = has_high
-                latest = max(latest, now)
             elif code == TIME_HIGH:
                 th = w & 0xFFF
                 last = (high >> 12) & 0xFFF
@@ -99,9 +99,6 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
                 high = (high & ~np.int64(WRAP_US - 1)) | (th << 12)
                 has_high = 1
                 now = high | low
-                if now < latest:
-                    backwards += 1
-                latest = max(latest, now)
             elif not valid:
                 skipped += 1
             elif code == VECT_BASE_X:
@@ -122,6 +119,8 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
                         y[n] = ey
                         p[n] = 1 if pol else -1
                         n += 1
+                        backwards += np.int64(now < latest)
+                        latest = max(latest, now)
                     else:
                         dropped += 1
                 base += bits
@@ -135,6 +134,7 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
     state[_HAS_HIGH] = has_high
     state[_VALID] = valid
     state[_SKIPPED] = skipped
+    state[_LATEST] = latest
     return n, dropped, backwards
 
 
@@ -160,9 +160,9 @@ class Evt3Decoder:
     def __init__(self, width: int, height: int):
         self.width = int(width)
         self.height = int(height)
-        self._state = np.zeros(8, np.int64)
+        self._state = np.zeros(9, np.int64)
         self.dropped_off_sensor = 0
-        self.time_steps_back = 0  # time words that moved the time back: 0 means the events come out sorted
+        self.events_out_of_order = 0  # events timed before an event decoded earlier: 0 means they come out sorted
 
     @property
     def skipped_words(self) -> int:
@@ -191,7 +191,7 @@ class Evt3Decoder:
         n, dropped, backwards = _decode(words, ends, self.width, self.height, self._state, out.t[start:],
                                         out.x[start:], out.y[start:], out.p[start:], packet_event_ends)
         self.dropped_off_sensor += int(dropped)
-        self.time_steps_back += int(backwards)
+        self.events_out_of_order += int(backwards)
         return start + int(n), packet_event_ends
 
 

@@ -103,15 +103,15 @@ def _episode_bounds(rec: Recording) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(starts, ends) if b > a]
 
 
-def _host_event_us(rec: Recording) -> tuple[EventArrays, int]:
-    """The events on the host clock in integer us, sorted by time (stable); returns them and how many moved."""
+def _host_event_us(rec: Recording) -> tuple[EventArrays, int, int]:
+    """(events sorted by time (stable), shift, how many moved): host time in us of event i is events.t[i] + shift."""
     ev = rec.events
-    t = ev.host_us()
-    if not ev.sorted and len(t) and np.any(t[1:] < t[:-1]):
+    t, shift = ev.host_us()
+    if not ev.sorted and len(t) and np.less(t[1:], t[:-1]).any():
         order = np.argsort(t, kind="stable")
         moved = int(np.count_nonzero(order != np.arange(len(t))))
-        return EventArrays(t[order], ev.events.x[order], ev.events.y[order], ev.events.p[order]), moved
-    return EventArrays(t, ev.events.x, ev.events.y, ev.events.p), 0
+        return EventArrays(t[order], ev.events.x[order], ev.events.y[order], ev.events.p[order]), shift, moved
+    return EventArrays(t, ev.events.x, ev.events.y, ev.events.p), shift, 0
 
 
 def _episode_windows(frame_us: np.ndarray, bounds: list[tuple[int, int]], where: Path, first_id: int
@@ -134,7 +134,7 @@ def build_episodes(rec: Recording, cfg: ImportConfig, first_id: int, single_epis
                    ) -> tuple[list[Episode], dict]:
     """The recording's episodes (ids from first_id) and the provenance report of the recording."""
     frame_us = rec.frame_ns // 1000
-    events_us, reordered = _host_event_us(rec)
+    events_us, shift_us, reordered = _host_event_us(rec)
     gripper_all, gripper_info = _gripper_opening(rec, cfg, where)
     arm = [n for n in (rec.joints.names if rec.joints else []) if n != cfg.gripper_joint]
     q_all = np.zeros((len(frame_us), len(arm)), np.float64)
@@ -151,13 +151,13 @@ def build_episodes(rec: Recording, cfg: ImportConfig, first_id: int, single_epis
     if not bounds:
         raise DatasetError(where, f"no images after the first {rec.chosen['split']} message", "check --split-topic")
     windows = _episode_windows(frame_us, bounds, where, first_id)
-    edges = [np.iinfo(np.int64).min] + [t for w in windows for t in w] + [np.iinfo(np.int64).max]
+    edges = [np.iinfo(np.int64).min] + [t - shift_us for w in windows for t in w] + [np.iinfo(np.int64).max]
     cuts = np.searchsorted(events_us.t, edges, side="left")  # between windows: gaps (dropped), inside: kept
     episodes, infos = [], []
     for k, ((a, b), (origin, end)) in enumerate(zip(bounds, windows)):
         eid = first_id + k
         i0, i1 = cuts[1 + 2 * k], cuts[2 + 2 * k]
-        events_us.t[i0:i1] -= origin  # episodes' rows are disjoint: shift each in place, keep views
+        events_us.t[i0:i1] += shift_us - origin  # episodes' rows are disjoint: shift each in place, keep views
         events = EventArrays(events_us.t[i0:i1], events_us.x[i0:i1], events_us.y[i0:i1], events_us.p[i0:i1])
         gripper, pos, quat = gripper_all[a:b], pos_all[a:b], quat_all[a:b]
         if cfg.keysteps is None:

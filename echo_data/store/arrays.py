@@ -1,19 +1,25 @@
-"""zarr v3 arrays of a shard: created raw (no compression) and read back by memory-mapping their chunk files.
+"""zarr v3 arrays of a shard: written raw (no compression) and read back by memory-mapping their chunk files.
 
 Raw chunks cost disk space but make a random frame or event-window read a memcpy, at the speed of a plain
-memmap (bench/store.py); zarr's own per-call overhead is ~100x a 50 kB frame copy. Any zarr v3 reader
-opens the arrays; arrays re-encoded with compression are still read, through zarr.
+memmap (bench/store.py); zarr's own per-call overhead is ~100x a 50 kB frame copy. Writing is ours too: the
+metadata is the zarr.json that zarr 3.1 writes for such an array (a test compares them for every dtype), without
+its async store (~3 ms per array), and the chunk files are plain file writes, spread over threads (a write releases
+the GIL, and an import hands over ~10^8 bytes of events). Any zarr v3 reader opens the arrays; arrays re-encoded
+with compression are still read, through zarr.
 """
 from __future__ import annotations
 
 import json
 import os
 from collections import OrderedDict
+from concurrent.futures import Executor
 from pathlib import Path
 
 import numpy as np
 import zarr
 
+ZARR_JSON = "zarr.json"
+GROUP_METADATA = {"attributes": {}, "zarr_format": 3, "node_type": "group"}
 
 # Each memory map holds a file descriptor: keep the most recently used ones, process-wide.
 _MAX_OPEN_MAPS = 4096
@@ -43,33 +49,64 @@ def _is_raw(codecs: list[dict], dtype: np.dtype) -> bool:
     return endian == "little" or (endian is None and dtype.itemsize == 1)
 
 
-def create_array(group: zarr.Group, name: str, data: np.ndarray, chunk_rows: int, attributes: dict | None = None) -> None:
-    """Write `data` as array `name` of `group`, chunked `chunk_rows` along axis 0 and whole along the others.
-
-    zarr writes the metadata; the raw chunk files are written here directly (zarr v3 stores edge chunks padded to
-    the full chunk shape, and so do we), several times faster than zarr's async write path.
-    """
-    data = np.ascontiguousarray(data, data.dtype.newbyteorder("<"))
-    rows = max(1, min(chunk_rows, data.shape[0] or 1))
-    chunks = (rows,) + tuple(data.shape[1:])
-    group.create_array(
-        name, shape=data.shape, dtype=data.dtype, chunks=chunks, compressors=None, filters=None,
-        fill_value=0, attributes=attributes or {},
-    )
-    array_dir = _group_dir(group) / name
-    tail = "/".join(["0"] * (data.ndim - 1))
-    for i, start in enumerate(range(0, data.shape[0], rows)):
-        block = data[start:start + rows]
-        file = array_dir / "c" / "/".join(filter(None, [str(i), tail]))
-        file.parent.mkdir(parents=True, exist_ok=True)
-        with open(file, "wb") as f:
-            f.write(memoryview(block).cast("B"))
-            f.write(bytes((rows - len(block)) * block[0].nbytes))
+def array_metadata(shape: tuple[int, ...], dtype: np.dtype, chunk_rows: int, attributes: dict | None = None) -> dict:
+    """The zarr.json of a raw zarr v3 array chunked `chunk_rows` along axis 0 and whole along the others."""
+    dtype = np.dtype(dtype)
+    codec = {"name": "bytes"} if dtype.itemsize == 1 else {"name": "bytes", "configuration": {"endian": "little"}}
+    return {
+        "shape": list(shape), "data_type": dtype.name,
+        "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": [chunk_rows, *shape[1:]]}},
+        "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
+        "fill_value": 0.0 if dtype.kind == "f" else 0, "codecs": [codec], "attributes": attributes or {},
+        "zarr_format": 3, "node_type": "array", "storage_transformers": [],
+    }
 
 
-def _group_dir(group: zarr.Group) -> Path:
-    """The directory of a zarr group opened from a local path."""
-    return Path(str(group.store.root)) / group.path
+def _write_json(path: Path, meta: dict) -> None:
+    path.write_text(json.dumps(meta, indent=2))
+
+
+def ensure_groups(zarr_root: Path, name: str) -> None:
+    """Make the root group and every group above array `name` (like "events/t") where they do not exist yet."""
+    node = Path(zarr_root)
+    for part in [""] + name.split("/")[:-1]:
+        node = node / part
+        node.mkdir(parents=True, exist_ok=True)
+        if not (node / ZARR_JSON).exists():
+            _write_json(node / ZARR_JSON, GROUP_METADATA)
+
+
+def _write_chunk(file: Path, block: np.ndarray, rows: int) -> None:
+    """One chunk file; zarr v3 stores edge chunks padded to the full chunk shape, and so do we."""
+    with open(file, "wb") as f:
+        f.write(memoryview(block).cast("B"))
+        f.write(bytes((rows - len(block)) * block[0].nbytes))
+
+
+def write_arrays(zarr_root: Path, arrays: list[tuple[str, np.ndarray, int]], attributes: dict | None = None,
+                 pool: Executor | None = None) -> None:
+    """Write each (name, data, chunk_rows) as a raw zarr v3 array under the group at `zarr_root`, chunked
+    `chunk_rows` along axis 0 and whole along the others; groups above them are made as needed. The chunk files
+    of all arrays are written on `pool` (threads) when given, else in turn."""
+    jobs = []
+    for name, data, chunk_rows in arrays:
+        data = np.ascontiguousarray(data, data.dtype.newbyteorder("<"))
+        rows = max(1, min(chunk_rows, data.shape[0] or 1))
+        ensure_groups(zarr_root, name)
+        array_dir = Path(zarr_root) / name
+        array_dir.mkdir()
+        _write_json(array_dir / ZARR_JSON, array_metadata(data.shape, data.dtype, rows, attributes))
+        tail = ["0"] * (data.ndim - 1)
+        for i, start in enumerate(range(0, data.shape[0], rows)):
+            file = array_dir.joinpath("c", str(i), *tail)
+            file.parent.mkdir(parents=True, exist_ok=True)
+            jobs.append((file, data[start:start + rows], rows))
+    jobs.sort(key=lambda job: -job[1].nbytes)  # largest first, so the threads finish together
+    if pool is None:
+        for job in jobs:
+            _write_chunk(*job)
+    else:
+        list(pool.map(lambda job: _write_chunk(*job), jobs))
 
 
 class RowArray:

@@ -5,6 +5,7 @@ import hashlib
 import json
 import os
 import socket
+from functools import cache
 from pathlib import Path
 
 from echo_data.store.errors import DatasetError
@@ -58,6 +59,14 @@ def atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+@cache
+def _dataset_json_validator():
+    """Built once: jsonschema.validate checks the schema itself and builds a validator on every call (~5 ms)."""
+    import jsonschema
+
+    return jsonschema.Draft202012Validator(DATASET_JSON_SCHEMA)
+
+
 def read_dataset_json(root: Path) -> dict:
     """Parse and check root/dataset.json: JSON Schema, format name and version."""
     import jsonschema
@@ -74,11 +83,10 @@ def read_dataset_json(root: Path) -> dict:
     if isinstance(meta, dict) and meta.get("format") == FORMAT_NAME and meta.get("version") != FORMAT_VERSION:
         raise DatasetError(path, f"format version {meta.get('version')!r}, this toolkit reads version {FORMAT_VERSION}",
                            "convert it or use the toolkit release that wrote it")
-    try:
-        jsonschema.validate(meta, DATASET_JSON_SCHEMA)
-    except jsonschema.ValidationError as exc:
-        where = "/".join(str(p) for p in exc.absolute_path) or "top level"
-        raise DatasetError(path, f"does not match the format v1 schema at {where}: {exc.message}",
+    error = jsonschema.exceptions.best_match(_dataset_json_validator().iter_errors(meta))
+    if error is not None:
+        where = "/".join(str(p) for p in error.absolute_path) or "top level"
+        raise DatasetError(path, f"does not match the format v1 schema at {where}: {error.message}",
                            "see schemas/dataset.schema.json")
     return meta
 

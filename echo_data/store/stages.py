@@ -7,10 +7,9 @@ import socket
 from pathlib import Path
 
 import numpy as np
-import zarr
 
 from echo_data.store import layout
-from echo_data.store.arrays import RowArray, create_array
+from echo_data.store.arrays import RowArray, write_arrays
 from echo_data.store.errors import StageConflict
 from echo_data.store.metadata import params_hash, read_dataset_json, write_dataset_json
 
@@ -67,12 +66,9 @@ def write_shard_array(shard_path: Path, array_name: str, data: np.ndarray, chunk
     chunk_rows = chunks if isinstance(chunks, int) else int(chunks[0])
     zroot = Path(shard_path) / layout.ARRAYS_ZARR
     parent, _, leaf = array_name.rpartition("/")
-    group = zarr.open_group(str(zroot), mode="a", zarr_format=3)
-    if parent:
-        group.require_group(parent)
     tmp_name = (parent + "/" if parent else "") + f".tmp-{leaf}-{socket.gethostname()}-{os.getpid()}"
     shutil.rmtree(zroot / tmp_name, ignore_errors=True)
-    create_array(group, tmp_name, data, chunk_rows, {STAGE_ATTR: record["stage"], HASH_ATTR: record["params_hash"]})
+    write_arrays(zroot, [(tmp_name, data, chunk_rows)], {STAGE_ATTR: record["stage"], HASH_ATTR: record["params_hash"]})
     final = zroot / array_name
     shutil.rmtree(final, ignore_errors=True)
     os.rename(zroot / tmp_name, final)

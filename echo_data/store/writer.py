@@ -7,16 +7,16 @@ import os
 import re
 import shutil
 import socket
+from concurrent.futures import Executor, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
-import zarr
 
 from echo_data.store import layout
-from echo_data.store.arrays import create_array
+from echo_data.store.arrays import write_arrays
 from echo_data.store.episode import Episode
 from echo_data.store.errors import DatasetError
 from echo_data.store.metadata import atomic_write_text, new_dataset_meta, read_dataset_json
@@ -24,6 +24,8 @@ from echo_data.store.tables import EPISODES_SCHEMA, keysteps_table, steps_table
 
 _TMP_PREFIX = ".tmp-"
 _TMP_NAME = re.compile(r"^\.tmp-shard-\d+-(?P<host>.+)-(?P<pid>\d+)$")
+WRITE_THREADS = min(4, os.cpu_count() or 1)  # checks and chunk writes of a shard (numpy and file writes free the GIL)
+EVENT_CHECK_ROWS = 1 << 20  # events checked per task
 
 
 class DatasetWriter:
@@ -104,8 +106,12 @@ class DatasetWriter:
         return final
 
     def _build_shard(self, path: Path, episodes: list[Episode]) -> None:
-        for ep in episodes:
-            check_episode(ep, tuple(self.meta["rgb_size"]), tuple(self.meta["event_size"]))
+        with ThreadPoolExecutor(WRITE_THREADS, thread_name_prefix="shard-write") as pool:
+            for ep in episodes:
+                check_episode(ep, tuple(self.meta["rgb_size"]), tuple(self.meta["event_size"]), pool)
+            self._write_shard_files(path, episodes, pool)
+
+    def _write_shard_files(self, path: Path, episodes: list[Episode], pool: Executor) -> None:
         events = [ep.events.typed() for ep in episodes]
         offsets, steps, keysteps, rows = [], [], [], []
         frame_base = keystep_base = event_base = 0
@@ -120,13 +126,13 @@ class DatasetWriter:
             event_base += len(ev)
         offsets.append(np.array([event_base], np.int64))
         all_events = type(events[0]).concatenate(events)
-
-        group = zarr.open_group(str(path / layout.ARRAYS_ZARR), mode="w", zarr_format=3)
-        create_array(group, layout.RGB, np.concatenate([ep.rgb for ep in episodes]), layout.RGB_CHUNK_FRAMES)
-        for name, values in zip((layout.EVENTS_T, layout.EVENTS_X, layout.EVENTS_Y, layout.EVENTS_P),
-                                (all_events.t, all_events.x, all_events.y, all_events.p)):
-            create_array(group, name, values, layout.EVENT_CHUNK)
-        create_array(group, layout.FRAME_EVENT_OFFSETS, np.concatenate(offsets), layout.EVENT_CHUNK)
+        rgb = episodes[0].rgb if len(episodes) == 1 else np.concatenate([ep.rgb for ep in episodes])
+        write_arrays(path / layout.ARRAYS_ZARR, [
+            (layout.RGB, rgb, layout.RGB_CHUNK_FRAMES),
+            (layout.EVENTS_T, all_events.t, layout.EVENT_CHUNK), (layout.EVENTS_X, all_events.x, layout.EVENT_CHUNK),
+            (layout.EVENTS_Y, all_events.y, layout.EVENT_CHUNK), (layout.EVENTS_P, all_events.p, layout.EVENT_CHUNK),
+            (layout.FRAME_EVENT_OFFSETS, np.concatenate(offsets), layout.EVENT_CHUNK),
+        ], pool=pool)
 
         pq.write_table(pa.concat_tables(steps), path / layout.STEPS_PARQUET)
         pq.write_table(pa.concat_tables(keysteps), path / layout.KEYSTEPS_PARQUET)
@@ -154,8 +160,10 @@ def episode_row(ep: Episode, shard: str, frame_start: int, keystep_start: int, e
     }
 
 
-def check_episode(ep: Episode, rgb_size: tuple[int, int], event_size: tuple[int, int]) -> None:
-    """Raise ValueError naming the first field of `ep` that does not fit format v1."""
+def check_episode(ep: Episode, rgb_size: tuple[int, int], event_size: tuple[int, int], pool: Executor | None = None
+                  ) -> None:
+    """Raise ValueError naming the first field of `ep` that does not fit format v1. The events are checked in
+    blocks, on `pool` (threads) when given."""
     f, k = ep.num_frames, ep.num_keysteps
     name = f"episode {ep.episode}"
     if f < 1 or ep.rgb.shape != (f,) + tuple(rgb_size) + (3,) or ep.rgb.dtype != np.uint8:
@@ -173,15 +181,33 @@ def check_episode(ep: Episode, rgb_size: tuple[int, int], event_size: tuple[int,
     if ep.keystep_target_pos.shape != (k, 3) or ep.keystep_target_quat.shape != (k, 4) or ep.keystep_gripper.shape != (k,):
         raise ValueError(f"{name}: keystep targets must be (K, 3), (K, 4) and (K,) with K = {k}")
     ev = ep.events
-    if len(ev):  # comparisons without temporaries the size of the events (imports hand over ~10^8)
-        if np.less(ev.t[1:], ev.t[:-1]).any():
-            raise ValueError(f"{name}: events must be sorted by t")
-        if ev.t[0] < ep.t_us[0]:
-            raise ValueError(f"{name}: events start before the first frame")
-        if ev.x.max() >= event_size[1] or ev.y.max() >= event_size[0]:
-            raise ValueError(f"{name}: event coordinates outside the {event_size[1]}x{event_size[0]} sensor")
-        if np.count_nonzero(ev.p == 1) + np.count_nonzero(ev.p == -1) != len(ev):
-            raise ValueError(f"{name}: event polarity must be +1 or -1")
+    if not len(ev):
+        return
+    starts = range(0, len(ev), EVENT_CHECK_ROWS)
+    block_fault = lambda a: _event_fault(ev, a, a + EVENT_CHECK_ROWS, event_size)  # noqa: E731
+    faults = set(pool.map(block_fault, starts) if pool is not None else map(block_fault, starts))
+    if ev.t[0] < ep.t_us[0]:
+        faults.add("start")
+    messages = {"order": "events must be sorted by t", "start": "events start before the first frame",
+                "sensor": f"event coordinates outside the {event_size[1]}x{event_size[0]} sensor",
+                "polarity": "event polarity must be +1 or -1"}
+    for fault, message in messages.items():  # the first in this order
+        if fault in faults:
+            raise ValueError(f"{name}: {message}")
+
+
+def _event_fault(ev, a: int, b: int, event_size: tuple[int, int]) -> str | None:
+    """The first fault of events [a, b), their order checked from row a - 1 on: "order", "sensor", "polarity", or
+    None. Block by block, no temporary is the size of all events (an import hands over ~10^8)."""
+    t = ev.t[max(a - 1, 0):b]
+    if np.less(t[1:], t[:-1]).any():
+        return "order"
+    x, y, p = ev.x[a:b], ev.y[a:b], ev.p[a:b]
+    if x.max() >= event_size[1] or y.max() >= event_size[0]:
+        return "sensor"
+    if p.min() < -1 or p.max() > 1 or np.count_nonzero(p) != len(p):
+        return "polarity"
+    return None
 
 
 def _write_table_atomic(table: pa.Table, out: Path) -> None:
