@@ -184,11 +184,33 @@ def test_import_each_event_message_type_exactly(tmp_path, episode, kind):
         assert 0 < report["events"]["median_latency_ns"] < 2_000_000
 
 
-@pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.LZ4])
+def without_chunks(path: Path, out: Path) -> Path:
+    """The same recording written with every record at the top level (no chunks, no message indexes)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer as McapWriter
+
+    with open(path, "rb") as f, open(out, "wb") as o:
+        writer = McapWriter(o, use_chunking=False)
+        writer.start()
+        ids = {}
+        for schema, channel, message in make_reader(f).iter_messages():
+            if channel.id not in ids:
+                sid = writer.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, sid)
+            writer.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
+        writer.finish()
+    return out
+
+
+@pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.LZ4, "unchunked"])
 def test_chunk_compressions(tmp_path, episode, compression):
-    """Chunks are decompressed and walked by our reader: uncompressed and lz4 chunks import the same events."""
+    """Records are walked by our reader: uncompressed and lz4 chunks, and a file without chunks, import the same
+    events."""
     ep, events = episode
-    (path,) = write_recording([tmp_path / "r.mcap"], ep, events, compression=compression, chunk_size=1 << 14)
+    chunked = CompressionType.ZSTD if compression == "unchunked" else compression
+    (path,) = write_recording([tmp_path / "r.mcap"], ep, events, compression=chunked, chunk_size=1 << 14)
+    if compression == "unchunked":
+        path = without_chunks(path, tmp_path / "flat.mcap")
     import_mcap([path], tmp_path / "ds", CONFIG, progress=False)
     got = Dataset(tmp_path / "ds").episode(0)
     assert_same_events(got.all_events(), ep.events)

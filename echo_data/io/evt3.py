@@ -27,29 +27,24 @@ WRAP_US = 1 << 24
 MAX_COORD = 2047  # 11-bit addresses
 _BACKWARD_JITTER = 10  # TIME_HIGH steps back that are not a wrap (event_camera_codecs' MIN_DISTANCE)
 _HIGH_STEP = 2048  # longest gap, in TIME_HIGH steps, the encoder leaves between two TIME_HIGH words
+ROOM = 13  # rows a word may need: 12 from a VECT_12, plus the spare row an ADDR_X writes
 
 # decoder state slots
 _Y, _LOW, _HIGH, _BASE, _POL, _HAS_HIGH, _VALID, _SKIPPED, _LATEST = range(9)
 
 
 @numba.njit(cache=True, nogil=True)
-def _popcount(v):
-    n = 0
-    while v:
-        v &= v - 1
-        n += 1
-    return n
+def _decode(words, i, packet_ends, k, width, height, state, t, x, y, p, n, packet_event_ends):
+    """Decode `words` from word i (in packet k, an index into packet_ends), writing events into t/x/y/p from row n,
+    until the words end or fewer than ROOM rows are left. Returns (next word, its packet, next row, off-sensor
+    drops, events timed before an event decoded earlier); the decoder state is saved, so a call resumes there.
 
-
-@numba.njit(cache=True, nogil=True)
-def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_ends):
-    """Decode `words`, writing events into t/x/y/p (sized by an upper bound, plus one spare row).
-
-    packet_ends: (P,) increasing word index where each packet ends; packet_event_ends gets the event count at each
-    end. Returns (events, off-sensor drops, events timed before an event decoded earlier).
+    packet_ends: (P,) increasing word index where each packet ends; packet_event_ends[k] gets the row at each end.
     An ADDR_X row is written before knowing whether it is on the sensor and `n` advances only if it is, so the
-    hottest word takes no data-dependent branch. Order is checked per event, not per time word: a TIME_HIGH pairs
-    the new high bits with the old low bits until its TIME_LOW arrives, a time no event carries.
+    hottest word takes no data-dependent branch; ADDR_X / ADDR_Y before the first valid time match no code; the
+    indices are unsigned (no negative-index wraparound) and the room is checked once per run of words that cannot
+    fill it (-30% in all). Order is checked per event, not per time word: a TIME_HIGH pairs the new high bits
+    with the old low bits until its TIME_LOW arrives, a time no event carries.
     """
     ey = state[_Y]
     low = state[_LOW]
@@ -62,35 +57,44 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
     latest = state[_LATEST]
     now = high | low
     y_inside = np.int64(ey < height)
-    n = 0
+    x_code = ADDR_X if valid else -1
+    y_code = ADDR_Y if valid else -1
     dropped = 0
     backwards = 0
-    i = 0
+    if t.shape[0] < ROOM:
+        return i, k, n, dropped, backwards
+    last_row = np.uint64(t.shape[0] - ROOM)
+    i = np.uint64(i)
+    n = np.uint64(n)
     num_words = words.shape[0]
-    for k in range(packet_ends.shape[0] + 1):
-        stop = packet_ends[k] if k < packet_ends.shape[0] else num_words
-        while i < stop:
+    num_packets = packet_ends.shape[0]
+    while k <= num_packets and n <= last_row:
+        stop = np.uint64(packet_ends[k] if k < num_packets else num_words)
+        run_end = min(stop, i + (last_row - n) // np.uint64(ROOM - 1) + np.uint64(1))  # words that fit for sure
+        while i < run_end:
             w = np.int64(words[i])
-            i += 1
+            i += np.uint64(1)
             code = w >> 12
-            if code == ADDR_X and valid:
+            if code == x_code:
                 v = w & 0x7FF
                 inside = np.int64(v < width) & y_inside
                 t[n] = now
                 x[n] = v
                 y[n] = ey
                 p[n] = ((w >> 10) & 2) - 1
-                n += inside
+                n += np.uint64(inside)
                 dropped += 1 - inside
                 backwards += inside & np.int64(now < latest)
                 latest = max(latest, now * inside)
-            elif code == ADDR_Y and valid:
+            elif code == y_code:
                 ey = w & 0x7FF
                 y_inside = np.int64(ey < height)
             elif code == TIME_LOW:
                 low = w & 0xFFF
                 now = high | low
                 valid = has_high
+                x_code = ADDR_X if valid else -1
+                y_code = ADDR_Y if valid else -1
             elif code == TIME_HIGH:
                 th = w & 0xFFF
                 last = (high >> 12) & 0xFFF
@@ -118,14 +122,16 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
                         x[n] = ex
                         y[n] = ey
                         p[n] = 1 if pol else -1
-                        n += 1
+                        n += np.uint64(1)
                         backwards += np.int64(now < latest)
                         latest = max(latest, now)
                     else:
                         dropped += 1
                 base += bits
-        if k < packet_ends.shape[0]:
-            packet_event_ends[k] = n
+        if i == stop:
+            if k < num_packets:
+                packet_event_ends[k] = n
+            k += 1
     state[_Y] = ey
     state[_LOW] = low
     state[_HIGH] = high
@@ -135,20 +141,7 @@ def _decode(words, packet_ends, width, height, state, t, x, y, p, packet_event_e
     state[_VALID] = valid
     state[_SKIPPED] = skipped
     state[_LATEST] = latest
-    return n, dropped, backwards
-
-
-@numba.njit(cache=True, nogil=True)
-def _max_events(words):
-    """Upper bound of the events in `words`: one per ADDR_X, one per set mask bit (branch-free for ADDR_X)."""
-    n = 0
-    for i in range(words.shape[0]):
-        w = np.int64(words[i])
-        code = w >> 12
-        n += code == ADDR_X
-        if code == VECT_12 or code == VECT_8:
-            n += _popcount(w & (0xFFF if code == VECT_12 else 0xFF))
-    return n
+    return i, k, n, dropped, backwards
 
 
 class Evt3Decoder:
@@ -176,28 +169,43 @@ class Evt3Decoder:
         each packet end.
         """
         words = np.ascontiguousarray(words, np.uint16)
-        out = empty_events(max_events(words) + 1)
-        n, packet_event_ends = self.decode_into(words, packet_ends, out, 0)
+        out, n, packet_event_ends = self.decode_into(words, packet_ends, empty_events(len(words) + ROOM), 0)
         return EventArrays(out.t[:n], out.x[:n], out.y[:n], out.p[:n]), packet_event_ends
 
-    def decode_into(self, words: np.ndarray, packet_ends: np.ndarray | None, out: EventArrays, start: int
-                    ) -> tuple[int, np.ndarray]:
-        """Decode into `out` from row `start`, which needs max_events(words) + 1 rows from there (the branch-free
-        path writes one row past the last event). Returns the row after the last event and (P,) int64 rows at
-        each packet end, counted from `start`."""
+    def decode_into(self, words: np.ndarray, packet_ends: np.ndarray | None, out: EventArrays, start: int,
+                    grow=None) -> tuple[EventArrays, int, np.ndarray]:
+        """Decode into `out` from row `start`. Whenever fewer than ROOM rows are left, `grow(out, rows)` must return
+        larger arrays holding out's first `rows` rows (by default `doubled`).
+
+        Returns (the arrays written last, the row after the last event, (P,) int64 rows at each packet end,
+        counted from `start`).
+        """
         words = np.ascontiguousarray(words, np.uint16)
         ends = np.zeros(0, np.int64) if packet_ends is None else np.ascontiguousarray(packet_ends, np.int64)
         packet_event_ends = np.empty(len(ends), np.int64)
-        n, dropped, backwards = _decode(words, ends, self.width, self.height, self._state, out.t[start:],
-                                        out.x[start:], out.y[start:], out.p[start:], packet_event_ends)
-        self.dropped_off_sensor += int(dropped)
-        self.events_out_of_order += int(backwards)
-        return start + int(n), packet_event_ends
+        i = k = 0
+        n = start
+        while True:
+            i, k, n, dropped, backwards = _decode(words, i, ends, k, self.width, self.height, self._state, out.t, out.x,
+                                                  out.y, out.p, n, packet_event_ends)
+            self.dropped_off_sensor += int(dropped)
+            self.events_out_of_order += int(backwards)
+            if k > len(ends):
+                return out, int(n), packet_event_ends - start
+            out = (grow or doubled)(out, int(n))
 
 
-def max_events(words: np.ndarray) -> int:
-    """Upper bound of the events a (W,) uint16 word stream holds."""
-    return int(_max_events(np.ascontiguousarray(words, np.uint16)))
+def doubled(events: EventArrays, rows: int) -> EventArrays:
+    """Uninitialised arrays with twice the rows (ROOM more at least) holding the first `rows` rows of `events`."""
+    return resized(events, rows, max(2 * len(events), rows + ROOM))
+
+
+def resized(events: EventArrays, rows: int, size: int) -> EventArrays:
+    """Uninitialised (size,) arrays holding the first `rows` rows of `events`."""
+    out = empty_events(size)
+    for name in "txyp":
+        getattr(out, name)[:rows] = getattr(events, name)[:rows]
+    return out
 
 
 def empty_events(rows: int) -> EventArrays:

@@ -14,10 +14,11 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from echo_data.io.evt3 import Evt3Decoder, empty_events, max_events
+from echo_data.io.evt3 import ROOM, Evt3Decoder, empty_events, resized
 from echo_data.store.episode import EventArrays
 
 BATCH_WORDS = 1 << 20  # 2 MiB of words, ~0.4 M events: per-batch costs vanish, and the first batch arrives early
+SIZE_MARGIN = 1.05  # rows beyond the estimate from the first batch, for a stream whose event rate rises
 
 
 class Evt3Pipeline:
@@ -32,7 +33,7 @@ class Evt3Pipeline:
         self._batches: list[Future] = []
         self._queued: list[memoryview] = []
         self._queued_words = 0
-        self._out = empty_events(0)
+        self._out: EventArrays | None = None
         self._rows = 0
         self._packet_ends: list[np.ndarray] = []
 
@@ -44,28 +45,24 @@ class Evt3Pipeline:
             self._submit()
 
     def _submit(self) -> None:
-        """Join the queued payloads and bound their events here, where the reading thread has time to spare."""
         words = np.frombuffer(b"".join(self._queued), "<u2")
         ends = np.cumsum([len(p) // 2 for p in self._queued], dtype=np.int64)
         self._packets += len(self._queued)
         self._queued, self._queued_words = [], 0
-        self._batches.append(self._pool.submit(self._decode, words, ends, max_events(words), self._packets))
+        self._batches.append(self._pool.submit(self._decode, words, ends, self._packets))
 
-    def _decode(self, words: np.ndarray, ends: np.ndarray, bound: int, packets: int) -> None:
-        """Worker thread: decode one batch (`bound` events at most, `packets` in all so far) into the arrays, making
-        room first."""
-        need = self._rows + bound + 1
-        if need > len(self._out.t):
-            rows = max(need, 2 * len(self._out.t))
-            if self.expected_packets and packets < self.expected_packets and not len(self._out.t):
-                rows = max(need, int(need / packets * self.expected_packets * 1.05))
-            grown = empty_events(rows)
-            for name in "txyp":
-                getattr(grown, name)[: self._rows] = getattr(self._out, name)[: self._rows]
-            self._out = grown
+    def _decode(self, words: np.ndarray, ends: np.ndarray, packets: int) -> None:
+        """Worker thread: decode one batch (`packets` packets in all so far) into the arrays. The first batch gets
+        one row per word (more if it needs them), then the arrays are sized for the whole stream at its rate."""
+        first = self._out is None
+        if first:
+            self._out = empty_events(len(words) + ROOM)
         start = self._rows
-        self._rows, packet_ends = self.decoder.decode_into(words, ends, self._out, start)
+        self._out, self._rows, packet_ends = self.decoder.decode_into(words, ends, self._out, start)
         self._packet_ends.append(packet_ends + start)
+        if first and self.expected_packets and packets < self.expected_packets:
+            rows = int(self._rows / packets * self.expected_packets * SIZE_MARGIN) + ROOM
+            self._out = resized(self._out, self._rows, max(rows, len(self._out.t)))
 
     def finish(self) -> tuple[EventArrays, np.ndarray]:
         """(events in stream order, (P,) int64 event count at the end of each packet). Re-raises a worker error."""
@@ -77,5 +74,7 @@ class Evt3Pipeline:
         finally:
             self._pool.shutdown()
         n = self._rows
-        ends = np.concatenate(self._packet_ends) if self._packet_ends else np.zeros(0, np.int64)
+        if self._out is None:
+            return empty_events(0), np.zeros(0, np.int64)
+        ends = np.concatenate(self._packet_ends)
         return EventArrays(self._out.t[:n], self._out.x[:n], self._out.y[:n], self._out.p[:n]), ends

@@ -1,18 +1,21 @@
 """Reading MCAP recordings: a file, or a rosbag2 directory of split .mcap files, as one stream of raw messages.
 
-Messages are read in file order with mcap's StreamReader, so a recording whose writer was killed (no footer, no
-summary, a half-written last chunk) reads up to its last complete record; `ReadStats` says how many bytes were
-past that point. Topics are listed from the summary when the file has one, else by reading the file.
+Records are read in file order, so a recording whose writer was killed (no footer, no summary, a half-written
+last chunk) reads up to its last complete record; `ReadStats` says how many bytes were past that point. Topics
+are listed from the summary when the file has one (mcap's reader), else by reading the file.
 
-Chunks are decompressed whole and their records walked here with struct offsets: a message's data comes out as a
-memoryview of the decompressed chunk instead of a copy read through mcap's per-field stream (the messages of an
-event topic arrive ~1000 times a second, and that stream was half of the read time).
+The records are walked here with struct offsets, the top level and each chunk (decompressed whole): a message's
+data comes out as a memoryview of the decompressed chunk instead of a copy read through mcap's per-field stream
+(the messages of an event topic arrive ~1000 times a second, and that stream was half of the read time), and the
+index records are skipped unread.
 """
 from __future__ import annotations
 
 import io
 import re
 import struct
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -21,8 +24,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError, UnsupportedCompressionError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message, Schema
 
 try:  # mcap's own optional decompressors
     import zstandard
@@ -71,24 +73,45 @@ class ReadStats:
         return self.size - self.bytes_read
 
 
+_MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHUNK_HEAD = struct.Struct("<QQQII")  # message start / end time, uncompressed size and crc, compression's length
+_KEPT = (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK, Opcode.DATA_END, Opcode.FOOTER)
+LOOKAHEAD_CHUNKS = 2
 
 
-def _chunk_bytes(chunk: Chunk) -> bytes:
-    if chunk.compression == "":
-        return chunk.data
-    if chunk.compression == "zstd" and zstandard is not None:
-        return zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    if chunk.compression == "lz4" and lz4 is not None:
-        return lz4.decompress(chunk.data)
-    raise UnsupportedCompressionError(chunk.compression)
+def _decompressed(compression: str, data: bytes | memoryview, size: int) -> bytes | memoryview:
+    if compression == "":
+        return data
+    if compression == "zstd" and zstandard is not None:
+        return zstandard.decompress(data, size)
+    if compression == "lz4" and lz4 is not None:
+        return lz4.decompress(data)
+    raise UnsupportedCompressionError(compression)
 
 
-def chunk_records(chunk: Chunk) -> list:
-    """The Schema, Channel and Message records of one chunk, in order; a Message's data is a memoryview of the
-    decompressed chunk. Raises (struct.error, McapError, ValueError) on a chunk that does not parse."""
-    data = _chunk_bytes(chunk)
+def _message(data, view: memoryview, start: int, end: int) -> Message:
+    channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, start)
+    return Message(channel_id=channel_id, sequence=sequence, log_time=log_time, publish_time=publish_time,
+                   data=view[start + _MESSAGE_HEAD.size: end])
+
+
+def _definition(opcode: int, body) -> Schema | Channel:
+    return (Channel if opcode == Opcode.CHANNEL else Schema).read(ReadDataStream(io.BytesIO(body)))
+
+
+def chunk_records(body: bytes | memoryview) -> list:
+    """The Schema, Channel and Message records of one Chunk record's body, in order; a Message's data is a
+    memoryview of the decompressed chunk. Raises (struct.error, McapError, ValueError) on a chunk that does not
+    parse."""
+    _, _, size, _, name_length = _CHUNK_HEAD.unpack_from(body)
+    pos = _CHUNK_HEAD.size + name_length
+    compression = str(body[_CHUNK_HEAD.size: pos], "utf-8")
+    (length,) = struct.unpack_from("<Q", body, pos)
+    if pos + 8 + length > len(body):
+        raise McapError("a chunk's records run past the end of the chunk")
+    data = _decompressed(compression, memoryview(body)[pos + 8: pos + 8 + length], size)
     view = memoryview(data)
     size = len(data)
     records = []
@@ -100,39 +123,99 @@ def chunk_records(chunk: Chunk) -> list:
         if pos > size:
             raise McapError(f"a record of {length} bytes runs past the end of its chunk")
         if opcode == Opcode.MESSAGE:
-            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, start)
-            records.append(Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
-                                   publish_time=publish_time, data=view[start + _MESSAGE_HEAD.size: pos]))
+            records.append(_message(data, view, start, pos))
         elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
-            stream = ReadDataStream(io.BytesIO(data[start:pos]))
-            records.append((Channel if opcode == Opcode.CHANNEL else Schema).read(stream))
+            records.append(_definition(opcode, data[start:pos]))
     return records
 
 
-def _records(f: io.BufferedReader, stats: ReadStats, on_bytes) -> Iterator:
-    """Records of an open file in order, chunks broken up; stops quietly at the first unreadable byte."""
-    stream = StreamReader(f, emit_chunks=True, record_size_limit=None)
-    records = stream.records
+_CUT = -1  # a pseudo opcode: the file cannot be read from here on
+
+
+def _top_level(f: io.BufferedReader, size: int) -> Iterator[tuple[int, int, int, bytes | str]]:
+    """(start, end, opcode, body) of the top-level records worth reading, ending with (start, start, _CUT, why) if
+    the data section stops without DataEnd or Footer. Index, statistics and attachment records are skipped unread
+    (parsing the message indexes after every chunk cost a fifth of the read); a record that runs past the end of
+    the file is where a killed recorder stopped."""
+    if f.read(len(_MAGIC)) != _MAGIC:
+        yield 0, 0, _CUT, "not an MCAP file (its first bytes are not the MCAP magic)"
+        return
+    start = len(_MAGIC)
     while True:
+        head = f.read(_RECORD_HEAD.size)
+        if len(head) < _RECORD_HEAD.size:
+            yield start, start, _CUT, "the file ends inside a record header" if head else "the file ends with no DataEnd or Footer"
+            return
+        opcode, length = _RECORD_HEAD.unpack(head)
+        end = start + _RECORD_HEAD.size + length
+        if end > size:
+            yield start, start, _CUT, "the last record runs past the end of the file"
+            return
+        if opcode in _KEPT:
+            yield start, end, opcode, f.read(length)
+            if opcode in (Opcode.DATA_END, Opcode.FOOTER):  # every message is in; the summary repeats the index
+                return
+        else:
+            f.seek(length, io.SEEK_CUR)
+        start = end
+
+
+def _parsed(opcode: int, body: bytes) -> list:
+    if opcode == Opcode.MESSAGE:
+        return [_message(body, memoryview(body), 0, len(body))]
+    if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+        return [_definition(opcode, body)]
+    return []
+
+
+def _records(f: io.BufferedReader, stats: ReadStats, on_bytes) -> Iterator:
+    """Records of an open file in order, chunks broken up; stops quietly at the first unreadable byte.
+
+    Chunks are decompressed LOOKAHEAD_CHUNKS ahead on a thread (zstd and lz4 release the GIL) while the caller
+    handles the messages of the current one."""
+    with ThreadPoolExecutor(1, thread_name_prefix="mcap-chunks") as pool:
+        ahead: deque[tuple[int, int, int, Future | bytes | str]] = deque()
         try:
-            record = next(records)
-            inner = chunk_records(record) if isinstance(record, Chunk) else [record]
-        except StopIteration:
-            break
-        except Exception as exc:  # any parse failure past this point means the rest of the file is unreadable
-            stats.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-            _describe_cut(f, stats)
-            on_bytes(stats.size - stats.bytes_read)
-            return
-        if isinstance(record, (DataEnd, Footer)):  # every message is in; the summary after it repeats the index
-            stats.complete = True
-            on_bytes(stats.size - stats.bytes_read)
-            stats.bytes_read = stats.size
-            return
-        position = f.tell()
-        on_bytes(position - stats.bytes_read)
-        stats.bytes_read = position
-        yield from inner
+            for start, end, opcode, body in _top_level(f, stats.size):
+                ahead.append((start, end, opcode, pool.submit(chunk_records, body) if opcode == Opcode.CHUNK else body))
+                while len(ahead) > LOOKAHEAD_CHUNKS or (ahead and not isinstance(ahead[-1][3], Future)):
+                    if not (yield from _walk(ahead.popleft(), f, stats, on_bytes)):
+                        return
+            while ahead:
+                if not (yield from _walk(ahead.popleft(), f, stats, on_bytes)):
+                    return
+        finally:
+            for *_, job in ahead:
+                if isinstance(job, Future):
+                    job.cancel()
+
+
+def _walk(entry, f: io.BufferedReader, stats: ReadStats, on_bytes):
+    """Yield the records of one top-level record; returns False where reading stops (cut, error, or the end)."""
+    start, end, opcode, job = entry
+    on_bytes(start - stats.bytes_read)  # the skipped records before this one
+    stats.bytes_read = start
+    if opcode == _CUT:
+        stats.error = job
+        _describe_cut(f, stats)
+        on_bytes(stats.size - stats.bytes_read)
+        return False
+    try:
+        inner = job.result() if isinstance(job, Future) else _parsed(opcode, job)
+    except Exception as exc:  # any parse failure past this point means the rest of the file is unreadable
+        stats.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        _describe_cut(f, stats)
+        on_bytes(stats.size - stats.bytes_read)
+        return False
+    if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+        stats.complete = True
+        on_bytes(stats.size - stats.bytes_read)
+        stats.bytes_read = stats.size
+        return False
+    on_bytes(end - stats.bytes_read)
+    stats.bytes_read = end
+    yield from inner
+    return True
 
 
 def _describe_cut(f: io.BufferedReader, stats: ReadStats) -> None:
