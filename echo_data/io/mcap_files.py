@@ -101,17 +101,20 @@ def _definition(opcode: int, body) -> Schema | Channel:
     return (Channel if opcode == Opcode.CHANNEL else Schema).read(ReadDataStream(io.BytesIO(body)))
 
 
-def chunk_records(body: bytes | memoryview) -> list:
-    """The Schema, Channel and Message records of one Chunk record's body, in order; a Message's data is a
-    memoryview of the decompressed chunk. Raises (struct.error, McapError, ValueError) on a chunk that does not
-    parse."""
+def chunk_data(body: bytes | memoryview) -> bytes | memoryview:
+    """The decompressed records of one Chunk record's body. Raises (struct.error, McapError) on a bad chunk."""
     _, _, size, _, name_length = _CHUNK_HEAD.unpack_from(body)
     pos = _CHUNK_HEAD.size + name_length
     compression = str(body[_CHUNK_HEAD.size: pos], "utf-8")
     (length,) = struct.unpack_from("<Q", body, pos)
     if pos + 8 + length > len(body):
         raise McapError("a chunk's records run past the end of the chunk")
-    data = _decompressed(compression, memoryview(body)[pos + 8: pos + 8 + length], size)
+    return _decompressed(compression, memoryview(body)[pos + 8: pos + 8 + length], size)
+
+
+def chunk_records(data: bytes | memoryview) -> list:
+    """The Schema, Channel and Message records of a decompressed chunk, in order; a Message's data is a memoryview
+    of `data`. Raises (struct.error, McapError, ValueError) on a chunk that does not parse."""
     view = memoryview(data)
     size = len(data)
     records = []
@@ -171,13 +174,14 @@ def _parsed(opcode: int, body: bytes) -> list:
 def _records(f: io.BufferedReader, stats: ReadStats, on_bytes) -> Iterator:
     """Records of an open file in order, chunks broken up; stops quietly at the first unreadable byte.
 
-    Chunks are decompressed LOOKAHEAD_CHUNKS ahead on a thread (zstd and lz4 release the GIL) while the caller
-    handles the messages of the current one."""
+    Chunks are decompressed LOOKAHEAD_CHUNKS ahead on a thread (zstd and lz4 release the GIL; their records are
+    walked here, as Python work on a second thread would fight the event decoder's thread for the GIL) while the
+    caller handles the messages of the current one."""
     with ThreadPoolExecutor(1, thread_name_prefix="mcap-chunks") as pool:
         ahead: deque[tuple[int, int, int, Future | bytes | str]] = deque()
         try:
             for start, end, opcode, body in _top_level(f, stats.size):
-                ahead.append((start, end, opcode, pool.submit(chunk_records, body) if opcode == Opcode.CHUNK else body))
+                ahead.append((start, end, opcode, pool.submit(chunk_data, body) if opcode == Opcode.CHUNK else body))
                 while len(ahead) > LOOKAHEAD_CHUNKS or (ahead and not isinstance(ahead[-1][3], Future)):
                     if not (yield from _walk(ahead.popleft(), f, stats, on_bytes)):
                         return
@@ -201,7 +205,7 @@ def _walk(entry, f: io.BufferedReader, stats: ReadStats, on_bytes):
         on_bytes(stats.size - stats.bytes_read)
         return False
     try:
-        inner = job.result() if isinstance(job, Future) else _parsed(opcode, job)
+        inner = chunk_records(job.result()) if isinstance(job, Future) else _parsed(opcode, job)
     except Exception as exc:  # any parse failure past this point means the rest of the file is unreadable
         stats.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         _describe_cut(f, stats)
