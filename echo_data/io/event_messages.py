@@ -19,8 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from echo_data.io import msgdefs
-from echo_data.io.cdr import CdrCursor, CdrError, read_cd_events, read_event_packet
+from echo_data.io.cdr import CdrCursor, CdrError, evt3_packet_heads, read_cd_events, read_event_packet
 from echo_data.io.evt3_pipeline import Evt3Pipeline
+from echo_data.io.mcap_files import MessageRun
 from echo_data.store.episode import EventArrays
 
 ENCODINGS = ("evt3", "mono")
@@ -58,8 +59,9 @@ class EventStream:
 
 
 class EventTopicDecoder:
-    """Feed it one topic's messages in file order with `add`, then call `finish`. msg_type: one of EVENT_TYPES;
-    expected_messages: how many the recording's summary announces, if it does (sizes the evt3 output once).
+    """Feed it one topic's messages in file order with `add` (or a chunk's at once with `add_run`), then call
+    `finish`. msg_type: one of EVENT_TYPES; expected_messages: how many the recording's summary announces, if it
+    does (sizes the evt3 output once).
 
     evt3 payloads go to an Evt3Pipeline, which decodes them on a worker thread while the reading goes on.
     """
@@ -96,6 +98,25 @@ class EventTopicDecoder:
             self._set_geometry("events", width, height)
             self._keep_on_sensor(EventArrays(*read_cd_events(cur)))
         self._stamps.append(stamp or int(log_time_ns))
+
+    def add_run(self, run: MessageRun, log_times_ns: np.ndarray) -> None:
+        """Decode a chunk's messages at once: little-endian evt3 packets have their headers read in compiled code
+        and their payloads handed over as offsets; any other run goes message by message through `add`."""
+        heads = evt3_packet_heads(run.data, run.starts, run.ends) if self.msg_type == msgdefs.EVENT_PACKET else None
+        if heads is None or not heads[-1].all() or self.encoding not in ("", "evt3"):
+            for i in range(len(run)):
+                self.add(run.message(i), int(log_times_ns[i]))
+            return
+        stamp, height, width, first, last, _ = heads
+        if (height != height[0]).any() or (width != width[0]).any():
+            for i in range(len(run)):  # raises the error naming the switch
+                self.add(run.message(i), int(log_times_ns[i]))
+            return
+        self._set_geometry("evt3", int(width[0]), int(height[0]))
+        if self._evt3 is None:
+            self._evt3 = Evt3Pipeline(self.width, self.height, self.expected_messages)
+        self._evt3.add_packets(run.data, first, last)
+        self._stamps.extend(np.where(stamp == 0, log_times_ns, stamp).tolist())
 
     def _set_geometry(self, encoding: str, width: int, height: int) -> None:
         if self.msg_type == msgdefs.EVENT_PACKET and encoding not in ENCODINGS:

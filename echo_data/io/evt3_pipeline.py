@@ -1,9 +1,10 @@
 """EVT 3.0 packets decoded on a worker thread while the caller goes on reading the recording.
 
 Reading an MCAP file is Python work that holds the GIL; the compiled EVT3 decoder releases it. Payloads are queued
-as they arrive and decoded in batches of about `batch_words` words on one thread (in arrival order: EVT3 is
-stateful), straight into one set of arrays, so the decode and the join of the batches overlap the read and a
-finished stream needs no final concatenation. Queued payloads are released once their batch is decoded.
+as they arrive, one by one (`add`) or as offsets into a decompressed chunk (`add_packets`, no Python object per
+packet), and decoded in batches of about `batch_words` words on one thread (in arrival order: EVT3 is stateful):
+gathered into one word array, then decoded straight into one set of arrays, so a finished stream needs no final
+concatenation. Queued payloads are released once their batch is decoded.
 
 The arrays are sized once from the first batch's events per packet times the packets the recording's summary
 announces (growing them batch by batch cost a third of the import); without a count, or past it, they double.
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 from concurrent.futures import Future, ThreadPoolExecutor
 
+import numba
 import numpy as np
 
 from echo_data.io.evt3 import ROOM, Evt3Decoder, empty_events, resized
@@ -20,9 +22,27 @@ from echo_data.store.episode import EventArrays
 BATCH_WORDS = 1 << 20  # 2 MiB of words, ~0.4 M events: per-batch costs vanish, and the first batch arrives early
 SIZE_MARGIN = 1.05  # rows beyond the estimate from the first batch, for a stream whose event rate rises
 
+Segment = tuple[np.ndarray, np.ndarray, np.ndarray]  # (B,) uint8 bytes, (P,) int64 payload starts and ends in them
+
+
+@numba.njit(cache=True, nogil=True)
+def _gather(data, starts, ends, out, pos, word_ends):
+    """Copy each payload's whole words into out (bytes of a word array) from byte `pos`; word_ends[k] gets the
+    word index after payload k. Returns the byte after the last."""
+    for k in range(starts.shape[0]):
+        first = np.uint64(starts[k])
+        n = np.uint64((ends[k] - starts[k]) // 2 * 2)
+        at = np.uint64(pos)
+        for j in range(n):  # an unsigned byte loop compiles to a vectorised copy (a slice assignment is 10x slower)
+            out[at + j] = data[first + j]
+        pos += np.int64(n)
+        word_ends[k] = pos // 2
+    return pos
+
 
 class Evt3Pipeline:
-    """Feed packet payloads (little-endian EVT3 bytes) with `add`, then `finish` for the events and packet ends."""
+    """Feed packet payloads (little-endian EVT3 bytes) with `add` or `add_packets`, then `finish` for the events
+    and packet ends."""
 
     def __init__(self, width: int, height: int, expected_packets: int | None = None, batch_words: int = BATCH_WORDS):
         self.decoder = Evt3Decoder(width, height)
@@ -31,29 +51,52 @@ class Evt3Pipeline:
         self._packets = 0
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="evt3")
         self._batches: list[Future] = []
-        self._queued: list[memoryview] = []
+        self._segments: list[Segment] = []
+        self._loose: list[bytes | memoryview] = []  # payloads from `add`, joined into one segment when needed
         self._queued_words = 0
         self._out: EventArrays | None = None
         self._rows = 0
         self._packet_ends: list[np.ndarray] = []
 
     def add(self, payload: bytes | memoryview) -> None:
-        """Queue one packet's payload (an even number of bytes)."""
-        self._queued.append(payload)
+        """Queue one packet's payload."""
+        self._loose.append(payload)
         self._queued_words += len(payload) // 2
         if self._queued_words >= self.batch_words:
             self._submit()
 
-    def _submit(self) -> None:
-        words = np.frombuffer(b"".join(self._queued), "<u2")
-        ends = np.cumsum([len(p) // 2 for p in self._queued], dtype=np.int64)
-        self._packets += len(self._queued)
-        self._queued, self._queued_words = [], 0
-        self._batches.append(self._pool.submit(self._decode, words, ends, self._packets))
+    def add_packets(self, data: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> None:
+        """Queue the payloads data[starts[i]:ends[i]] of consecutive packets; data: (B,) uint8, kept until decoded."""
+        self._join_loose()
+        self._segments.append((data, np.asarray(starts, np.int64), np.asarray(ends, np.int64)))
+        self._queued_words += int(np.sum((ends - starts) // 2))
+        if self._queued_words >= self.batch_words:
+            self._submit()
 
-    def _decode(self, words: np.ndarray, ends: np.ndarray, packets: int) -> None:
-        """Worker thread: decode one batch (`packets` packets in all so far) into the arrays. The first batch gets
-        one row per word (more if it needs them), then the arrays are sized for the whole stream at its rate."""
+    def _join_loose(self) -> None:
+        if self._loose:
+            sizes = np.array([len(p) for p in self._loose], np.int64)
+            ends = np.cumsum(sizes)
+            self._segments.append((np.frombuffer(b"".join(self._loose), np.uint8), ends - sizes, ends))
+            self._loose = []
+
+    def _submit(self) -> None:
+        self._join_loose()
+        segments, self._segments, self._queued_words = self._segments, [], 0
+        self._packets += sum(len(s[1]) for s in segments)
+        self._batches.append(self._pool.submit(self._decode, segments, self._packets))
+
+    def _decode(self, segments: list[Segment], packets: int) -> None:
+        """Worker thread: gather one batch (`packets` packets in all so far) and decode it into the arrays. The
+        first batch gets one row per word (more if it needs them), then the arrays are sized for the whole stream
+        at its rate."""
+        sizes = [int(np.sum((ends - starts) // 2)) for _, starts, ends in segments]
+        words = np.empty(sum(sizes), "<u2")
+        ends = np.empty(sum(len(s[1]) for s in segments), np.int64)
+        pos = k = 0
+        for data, starts, stops in segments:
+            pos = _gather(data, starts, stops, words.view(np.uint8), pos, ends[k: k + len(starts)])
+            k += len(starts)
         first = self._out is None
         if first:
             self._out = empty_events(len(words) + ROOM)
@@ -66,7 +109,7 @@ class Evt3Pipeline:
 
     def finish(self) -> tuple[EventArrays, np.ndarray]:
         """(events in stream order, (P,) int64 event count at the end of each packet). Re-raises a worker error."""
-        if self._queued:
+        if self._loose or self._segments:
             self._submit()
         try:
             for batch in self._batches:

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
+import numba
+import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError, UnsupportedCompressionError
 from mcap.opcode import Opcode
@@ -112,24 +114,98 @@ def chunk_data(body: bytes | memoryview) -> bytes | memoryview:
     return _decompressed(compression, memoryview(body)[pos + 8: pos + 8 + length], size)
 
 
-def chunk_records(data: bytes | memoryview) -> list:
-    """The Schema, Channel and Message records of a decompressed chunk, in order; a Message's data is a memoryview
-    of `data`. Raises (struct.error, McapError, ValueError) on a chunk that does not parse."""
-    view = memoryview(data)
-    size = len(data)
-    records = []
+@numba.njit(cache=True, nogil=True)
+def _u64(data, pos):
+    v = np.uint64(0)
+    for b in range(8):
+        v |= np.uint64(data[pos + b]) << np.uint64(8 * b)
+    return v
+
+
+@numba.njit(cache=True, nogil=True)
+def _index_records(data):
+    """(opcode, start, end, channel id, log time ns) of every record in decompressed chunk bytes, start..end being
+    its body (for a message: its data; channel id and log time are 0 for other records), and the byte where the
+    walk stopped: len(data) unless a record runs past the end or a message is shorter than its header."""
+    size = data.shape[0]
+    count = 0
     pos = 0
-    while pos < size:
-        opcode, length = _RECORD_HEAD.unpack_from(data, pos)
-        start = pos + _RECORD_HEAD.size
-        pos = start + length
-        if pos > size:
-            raise McapError(f"a record of {length} bytes runs past the end of its chunk")
-        if opcode == Opcode.MESSAGE:
-            records.append(_message(data, view, start, pos))
-        elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
-            records.append(_definition(opcode, data[start:pos]))
-    return records
+    while pos + 9 <= size:  # first count the records, so the index takes only the memory it needs
+        length = _u64(data, pos + 1)
+        if length > np.uint64(size - pos - 9):
+            break
+        pos += 9 + np.int64(length)
+        count += 1
+    opcodes = np.empty(count, np.uint8)
+    starts = np.empty(count, np.int64)
+    ends = np.empty(count, np.int64)
+    channels = np.zeros(count, np.int64)
+    log_times = np.zeros(count, np.int64)
+    n = 0
+    pos = 0
+    while n < count:
+        length = _u64(data, pos + 1)
+        start = pos + 9
+        end = start + np.int64(length)
+        opcodes[n] = data[pos]
+        if data[pos] == 5:  # MESSAGE: channel id u16, sequence u32, log time u64, publish time u64, data
+            if end - start < 22:
+                break
+            channels[n] = np.int64(data[start]) | (np.int64(data[start + 1]) << 8)
+            log_times[n] = np.int64(_u64(data, start + 6))
+            start += 22
+        starts[n] = start
+        ends[n] = end
+        n += 1
+        pos = end
+    return opcodes[:n], starts[:n], ends[:n], channels[:n], log_times[:n], pos
+
+
+@dataclass
+class Chunk:
+    """One decompressed chunk with an index of its records (one row per record, in order)."""
+
+    data: np.ndarray  # (B,) uint8
+    opcodes: np.ndarray  # (R,) uint8
+    starts: np.ndarray  # (R,) int64: first byte of the record's body (of a message: of its data)
+    ends: np.ndarray  # (R,) int64
+    channels: np.ndarray  # (R,) int64 message channel id (0 for other records)
+    log_times: np.ndarray  # (R,) int64 ns
+
+    @classmethod
+    def from_body(cls, body: bytes | memoryview) -> "Chunk":
+        """Decompress and index one Chunk record's body (GIL-free but for a few calls: run on a thread). Raises
+        (struct.error, McapError) on a chunk that does not parse."""
+        data = np.frombuffer(chunk_data(body), np.uint8)
+        *index, stop = _index_records(data)
+        if stop != len(data):
+            raise McapError(f"the record at byte {stop} of a chunk runs past the chunk's end or is cut short")
+        return cls(data, *index)
+
+    def definitions(self) -> list[Schema | Channel]:
+        """The Schema and Channel records, in order."""
+        rows = np.flatnonzero((self.opcodes == Opcode.SCHEMA) | (self.opcodes == Opcode.CHANNEL))
+        return [_definition(int(self.opcodes[r]), self.data[self.starts[r]: self.ends[r]].tobytes()) for r in rows]
+
+    def messages(self, channel_id: int) -> np.ndarray:
+        """(M,) rows of the messages on one channel, in order."""
+        return np.flatnonzero((self.opcodes == Opcode.MESSAGE) & (self.channels == channel_id))
+
+
+@dataclass(frozen=True)
+class MessageRun:
+    """Messages of one topic from one chunk as offsets into the chunk's bytes, for topics that come ~1000 times a
+    second (no Python object per message). Message i's data is data[starts[i]:ends[i]]."""
+
+    data: np.ndarray  # (B,) uint8 decompressed chunk
+    starts: np.ndarray  # (M,) int64
+    ends: np.ndarray  # (M,) int64
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def message(self, i: int) -> memoryview:
+        return memoryview(self.data)[self.starts[i]: self.ends[i]]
 
 
 _CUT = -1  # a pseudo opcode: the file cannot be read from here on
@@ -172,16 +248,15 @@ def _parsed(opcode: int, body: bytes) -> list:
 
 
 def _records(f: io.BufferedReader, stats: ReadStats, on_bytes) -> Iterator:
-    """Records of an open file in order, chunks broken up; stops quietly at the first unreadable byte.
+    """Records of an open file in order (a chunk as one Chunk); stops quietly at the first unreadable byte.
 
-    Chunks are decompressed LOOKAHEAD_CHUNKS ahead on a thread (zstd and lz4 release the GIL; their records are
-    walked here, as Python work on a second thread would fight the event decoder's thread for the GIL) while the
-    caller handles the messages of the current one."""
+    Chunks are decompressed and indexed LOOKAHEAD_CHUNKS ahead on a thread (zstd, lz4 and the compiled index
+    release the GIL) while the caller handles the messages of the current one."""
     with ThreadPoolExecutor(1, thread_name_prefix="mcap-chunks") as pool:
         ahead: deque[tuple[int, int, int, Future | bytes | str]] = deque()
         try:
             for start, end, opcode, body in _top_level(f, stats.size):
-                ahead.append((start, end, opcode, pool.submit(chunk_data, body) if opcode == Opcode.CHUNK else body))
+                ahead.append((start, end, opcode, pool.submit(Chunk.from_body, body) if opcode == Opcode.CHUNK else body))
                 while len(ahead) > LOOKAHEAD_CHUNKS or (ahead and not isinstance(ahead[-1][3], Future)):
                     if not (yield from _walk(ahead.popleft(), f, stats, on_bytes)):
                         return
@@ -205,7 +280,7 @@ def _walk(entry, f: io.BufferedReader, stats: ReadStats, on_bytes):
         on_bytes(stats.size - stats.bytes_read)
         return False
     try:
-        inner = chunk_records(job.result()) if isinstance(job, Future) else _parsed(opcode, job)
+        inner = [job.result()] if isinstance(job, Future) else _parsed(opcode, job)
     except Exception as exc:  # any parse failure past this point means the rest of the file is unreadable
         stats.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         _describe_cut(f, stats)
@@ -257,7 +332,7 @@ def list_topics(files: list[Path]) -> tuple[dict[str, str], dict[str, int]]:
                 continue
             f.seek(0)
             schemas: dict[int, str] = {}
-            for record in _records(f, ReadStats(path, path.stat().st_size), lambda n: None):
+            for record in _definitions(_records(f, ReadStats(path, path.stat().st_size), lambda n: None)):
                 if isinstance(record, Schema):
                     schemas[record.id] = record.name
                 elif isinstance(record, Channel) and record.schema_id in schemas:
@@ -265,10 +340,20 @@ def list_topics(files: list[Path]) -> tuple[dict[str, str], dict[str, int]]:
     return topics, counts
 
 
-def read_messages(files: list[Path], topics: set[str], stats: list[ReadStats], on_bytes=lambda n: None
-                  ) -> Iterator[tuple[str, int, bytes]]:
+def _definitions(records: Iterator) -> Iterator:
+    """The records with each Chunk replaced by its Schema and Channel records."""
+    for record in records:
+        if isinstance(record, Chunk):
+            yield from record.definitions()
+        else:
+            yield record
+
+
+def read_messages(files: list[Path], topics: set[str], stats: list[ReadStats], on_bytes=lambda n: None,
+                  runs: frozenset[str] = frozenset()) -> Iterator[tuple[str, int | np.ndarray, memoryview | MessageRun]]:
     """(topic, log_time ns, CDR bytes as a memoryview) of every message on `topics`, file after file, in file
-    order. A view may point into a whole decompressed chunk: copy what is kept.
+    order per topic. A view may point into a whole decompressed chunk: copy what is kept. The messages of a topic
+    in `runs` come a chunk at a time instead: (topic, (M,) int64 log times, MessageRun).
 
     Appends one ReadStats per file to `stats` (filled in as the file is read); on_bytes(n) reports progress.
     """
@@ -278,9 +363,27 @@ def read_messages(files: list[Path], topics: set[str], stats: list[ReadStats], o
         wanted: dict[int, str] = {}
         with open(path, "rb") as f:
             for record in _records(f, st, on_bytes):
-                if isinstance(record, Message):
+                if isinstance(record, Chunk):
+                    for definition in record.definitions():  # a channel comes before its messages
+                        if isinstance(definition, Channel) and definition.topic in topics:
+                            wanted[definition.id] = definition.topic
+                    yield from _chunk_messages(record, wanted, runs)
+                elif isinstance(record, Message):
                     topic = wanted.get(record.channel_id)
                     if topic is not None:
                         yield topic, record.log_time, record.data
                 elif isinstance(record, Channel) and record.topic in topics:
                     wanted[record.id] = record.topic
+
+
+def _chunk_messages(chunk: Chunk, wanted: dict[int, str], runs: frozenset[str]) -> Iterator:
+    view = memoryview(chunk.data)
+    for channel_id, topic in wanted.items():
+        rows = chunk.messages(channel_id)
+        if not len(rows):
+            continue
+        if topic in runs:
+            yield topic, chunk.log_times[rows], MessageRun(chunk.data, chunk.starts[rows], chunk.ends[rows])
+            continue
+        for r in rows:
+            yield topic, int(chunk.log_times[r]), view[chunk.starts[r]: chunk.ends[r]]

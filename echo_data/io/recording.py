@@ -18,7 +18,7 @@ import numpy as np
 from echo_data.io import msgdefs
 from echo_data.io.event_messages import EventStream, EventTopicDecoder
 from echo_data.io.images import image_stamp_and_rgb
-from echo_data.io.mcap_files import ReadStats, list_topics, read_messages
+from echo_data.io.mcap_files import MessageRun, ReadStats, list_topics, read_messages
 from echo_data.io.proprio import JointSeries, PoseSeries
 from echo_data.store.errors import DatasetError
 
@@ -105,13 +105,17 @@ def read_recording(files: list[Path], choice: TopicChoice, on_bytes=lambda n: No
     split: list[int] = []
     stats: list[ReadStats] = []
     wanted = {t for t in chosen.values() if t is not None}
+    runs = frozenset({chosen["events"]} - {chosen["split"]})  # ~1000 messages a second: a chunk at a time
     topic = chosen["events"]
     try:
-        for topic, log_time, data in read_messages(files, wanted, stats, on_bytes):
+        for topic, log_time, data in read_messages(files, wanted, stats, on_bytes, runs):
             if topic == chosen["split"]:
                 split.append(log_time)
             if topic == chosen["events"]:
-                events.add(data, log_time)
+                if isinstance(data, MessageRun):
+                    events.add_run(data, log_time)
+                else:
+                    events.add(data, log_time)
             elif topic == chosen["image"]:
                 stamp, rgb = image_stamp_and_rgb(image_type, data, log_time)
                 frames.append((stamp, rgb.copy() if rgb.base is not None else rgb))  # a view holds its whole chunk
