@@ -442,3 +442,30 @@ def test_peract_rule():
     assert peract_keysteps(gripper_open, velocity).tolist() == [0, 12, 20, 25, 29]
     assert peract_keysteps(np.ones(5, bool), np.ones((5, 2))).tolist() == [0, 4]
     assert peract_keysteps(np.ones(12, bool), np.zeros((12, 0))).tolist() == [0, 11]
+
+
+def test_joint_series_from_two_publishers():
+    """An arm and a gripper on one JointState topic, headers of changing length: each joint's samples come back in
+    time order (the names of a repeated list are parsed once, never across a shifted layout)."""
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from echo_data.io.proprio import JointSeries
+
+    encode = serialize_dynamic(msgdefs.JOINT_STATE, msgdefs.definition(msgdefs.JOINT_STATE))[msgdefs.JOINT_STATE]
+    series = JointSeries()
+    sent = []
+    for k in range(12):
+        ns = 1_000_000 * (12 - k)  # arriving newest first
+        if k % 3 == 2:
+            names, q, frame = ["finger"], [0.01 * k], "gripper_link"
+        else:
+            names, q, frame = NAMES, [k + 0.1 * j for j in range(7)], "base" + "_" * (k % 2)
+        sent += [(n, ns, v) for n, v in zip(names, q)]
+        series.add(encode({"header": {"stamp": stamp(ns), "frame_id": frame}, "name": names, "position": q,
+                           "velocity": q if names == NAMES else [], "effort": []}), 0)
+    assert series.names == NAMES + ["finger"]
+    for name in series.names:
+        want = sorted((ns, v) for n, ns, v in sent if n == name)
+        t, q, v = series.series(name)
+        assert t.tolist() == [w[0] for w in want] and q.tolist() == [w[1] for w in want]
+        assert np.isnan(v).all() if name == "finger" else v.tolist() == q.tolist()

@@ -168,29 +168,36 @@ def test_bad_episodes_are_refused_before_writing(tmp_path):
 
 
 @pytest.mark.parametrize("fault, message", [
-    ("order", "events must be sorted by t"), ("start", "events start before the first frame"),
-    ("sensor", "event coordinates outside the 64x64 sensor"), ("polarity", "event polarity must be"),
+    ("order", "episode 1: events must be sorted by t"), ("start", "episode 1: events start before the first frame"),
+    ("sensor", "episode 1: event coordinates outside the 64x64 sensor"), ("polarity", "episode 1: event polarity must"),
+    (None, None),
 ])
-def test_bad_events_are_refused_at_any_block(tmp_path, monkeypatch, fault, message):
-    """Events are checked block by block on threads: a fault right at a block edge, or in the last block, is found."""
-    import echo_data.store.writer as writer_module
+def test_events_are_checked_chunk_by_chunk(tmp_path, monkeypatch, fault, message):
+    """Events are checked a chunk at a time as they are written: a fault right at a chunk edge, or in the last
+    chunk, is found and names its episode; the drop in t where a shard's second episode starts is no fault."""
+    from echo_data.store import layout
 
-    monkeypatch.setattr(writer_module, "EVENT_CHECK_ROWS", 7)
-    ep = synthetic_episode(0, 0)
-    ev = ep.events
-    assert len(ev) > 30
-    edge = 7 * (len(ev) // 14)
+    monkeypatch.setattr(layout, "EVENT_CHUNK", 7)
+    eps = [synthetic_episode(0, 0), synthetic_episode(1, 0)]
+    ev = eps[1].events
+    assert len(eps[0].events) % 7 and len(ev) > 30  # episode 1 starts inside a chunk
+    edge = 7 * (len(ev) // 14) - len(eps[0].events) % 7  # a chunk's first row, counted in the shard
     if fault == "order":
-        ev.t[edge] = ev.t[edge - 1] - 1  # the first row of a block before the last of the one before
+        ev.t[edge] = ev.t[edge - 1] - 1  # the first row of a chunk before the last of the one before
     elif fault == "start":
-        ev.t[0] = ep.t_us[0] - 1
+        ev.t[0] = eps[1].t_us[0] - 1
     elif fault == "sensor":
         ev.x[-1] = 64
-    else:
+    elif fault == "polarity":
         ev.p[edge] = 0
-    writer = DatasetWriter(tmp_path / "ds", synthetic_config(0, 40, 64, 64, 5), (64, 64), (64, 64))
+    writer = DatasetWriter(tmp_path / "ds", synthetic_config(0, 40, 64, 64, 5), (64, 64), (64, 64), episodes_per_shard=2)
+    if fault is None:
+        writer.write_shard(eps)
+        got = Dataset(tmp_path / "ds").episode(1).all_events()
+        assert all(np.array_equal(getattr(got, k), getattr(ev, k)) for k in "txyp")
+        return
     with pytest.raises(ValueError, match=message):
-        writer.write_shard([ep])
+        writer.write_shard(eps)
     assert not list((tmp_path / "ds" / "shards").iterdir())
 
 

@@ -6,7 +6,7 @@ packet), and decoded in batches of about `batch_words` words on one thread (in a
 gathered into one word array, then decoded straight into one set of arrays, so a finished stream needs no final
 concatenation. Queued payloads are released once their batch is decoded.
 
-The arrays are sized once from the first batch's events per packet times the packets the recording's summary
+The arrays are sized once from the first batch's words per packet times the packets the recording's summary
 announces (growing them batch by batch cost a third of the import); without a count, or past it, they double.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 import numba
 import numpy as np
 
-from echo_data.io.evt3 import ROOM, Evt3Decoder, empty_events, resized
+from echo_data.io.evt3 import ROOM, Evt3Decoder, empty_events
 from echo_data.store.episode import EventArrays
 
 BATCH_WORDS = 1 << 20  # 2 MiB of words, ~0.4 M events: per-batch costs vanish, and the first batch arrives early
@@ -55,6 +55,7 @@ class Evt3Pipeline:
         self._loose: list[bytes | memoryview] = []  # payloads from `add`, joined into one segment when needed
         self._queued_words = 0
         self._out: EventArrays | None = None
+        self._words = np.zeros(0, "<u2")  # the worker's gather buffer
         self._rows = 0
         self._packet_ends: list[np.ndarray] = []
 
@@ -88,24 +89,24 @@ class Evt3Pipeline:
 
     def _decode(self, segments: list[Segment], packets: int) -> None:
         """Worker thread: gather one batch (`packets` packets in all so far) and decode it into the arrays. The
-        first batch gets one row per word (more if it needs them), then the arrays are sized for the whole stream
-        at its rate."""
-        sizes = [int(np.sum((ends - starts) // 2)) for _, starts, ends in segments]
-        words = np.empty(sum(sizes), "<u2")
+        first batch sizes them: one row per word at its words per packet times the packets announced. Most streams
+        hold ~2.4 words per event, and rows never written cost no memory (pages are only taken when touched);
+        a stream of vectors with more events than words makes them double."""
+        total = sum(int(np.sum((ends - starts) // 2)) for _, starts, ends in segments)
+        if len(self._words) < total:  # one buffer for every batch: fresh pages cost as much as the copy
+            self._words = np.empty(max(total, 2 * len(self._words)), "<u2")
+        words = self._words[:total]
         ends = np.empty(sum(len(s[1]) for s in segments), np.int64)
         pos = k = 0
         for data, starts, stops in segments:
             pos = _gather(data, starts, stops, words.view(np.uint8), pos, ends[k: k + len(starts)])
             k += len(starts)
-        first = self._out is None
-        if first:
-            self._out = empty_events(len(words) + ROOM)
+        if self._out is None:
+            self._out = empty_events(max(len(words), int(len(words) / packets * (self.expected_packets or 0)
+                                                         * SIZE_MARGIN)) + ROOM)
         start = self._rows
         self._out, self._rows, packet_ends = self.decoder.decode_into(words, ends, self._out, start)
         self._packet_ends.append(packet_ends + start)
-        if first and self.expected_packets and packets < self.expected_packets:
-            rows = int(self._rows / packets * self.expected_packets * SIZE_MARGIN) + ROOM
-            self._out = resized(self._out, self._rows, max(rows, len(self._out.t)))
 
     def finish(self) -> tuple[EventArrays, np.ndarray]:
         """(events in stream order, (P,) int64 event count at the end of each packet). Re-raises a worker error."""

@@ -17,32 +17,53 @@ def previous_sample(sample_ns: np.ndarray, frame_ns: np.ndarray) -> np.ndarray:
 
 class JointSeries:
     """Joint positions and velocities per joint name, from JointState messages that may each name a subset of the
-    joints (an arm and a gripper publishing on one topic). Velocity is NaN where a message leaves it empty."""
+    joints (an arm and a gripper publishing on one topic). Velocity is NaN where a message leaves it empty.
+
+    Messages are kept per list of names (a publisher sends the same names every time, so their strings are parsed
+    once: they were most of the cost of a message)."""
 
     def __init__(self):
-        self._samples: dict[str, list[tuple[int, float, float]]] = {}
+        self._groups: dict[tuple[str, ...], list[tuple[int, int, np.ndarray, np.ndarray | None]]] = {}
+        self._count = 0
+        self._last_names: tuple[int, bytes, tuple[str, ...]] | None = None  # (offset, raw bytes, names)
+
+    def _names(self, cur: CdrCursor) -> tuple[str, ...]:
+        """The string[] at the cursor, from the last message's parse when its bytes (at the same offset) match."""
+        last = self._last_names
+        if last is not None and last[0] == cur.pos and cur.data[cur.pos: cur.pos + len(last[1])] == last[1]:
+            cur.pos += len(last[1])
+            return last[2]
+        start = cur.pos
+        names = tuple(cur.string_array())
+        self._last_names = (start, bytes(cur.data[start: cur.pos]), names)
+        return names
 
     def add(self, data: bytes | memoryview, log_time_ns: int) -> None:
         cur = CdrCursor(data)
         stamp = cur.header_ns() or int(log_time_ns)
-        names = cur.string_array()
+        names = self._names(cur)
         position, velocity = cur.f64_array(), cur.f64_array()
         if len(position) != len(names):
             return  # a message with names but no positions (effort-only publishers) says nothing about the pose
-        has_velocity = len(velocity) == len(names)
-        for i, name in enumerate(names):
-            self._samples.setdefault(name, []).append((stamp, position[i], velocity[i] if has_velocity else np.nan))
+        self._groups.setdefault(names, []).append(
+            (stamp, self._count, position, velocity if len(velocity) == len(names) else None))
+        self._count += 1
 
     @property
     def names(self) -> list[str]:
         """Joint names in the order they were first seen."""
-        return list(self._samples)
+        return list(dict.fromkeys(n for names in self._groups for n in names))
 
     def series(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t_ns (S,) int64 sorted, position (S,) float64 rad or m, velocity (S,) float64, NaN if not recorded)."""
-        rows = sorted(self._samples[name], key=lambda r: r[0])
+        rows = []
+        for names, messages in self._groups.items():
+            if name in names:
+                i = names.index(name)
+                rows += [(stamp, seq, q[i], np.nan if v is None else v[i]) for stamp, seq, q, v in messages]
+        rows.sort(key=lambda r: (r[0], r[1]))  # by time; ties in arrival order
         t = np.array([r[0] for r in rows], np.int64)
-        return t, np.array([r[1] for r in rows], np.float64), np.array([r[2] for r in rows], np.float64)
+        return t, np.array([r[2] for r in rows], np.float64), np.array([r[3] for r in rows], np.float64)
 
     def at_frames(self, name: str, frame_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(F,) position and (F,) velocity of joint `name` at each frame (nearest previous sample).

@@ -76,37 +76,44 @@ def ensure_groups(zarr_root: Path, name: str) -> None:
             _write_json(node / ZARR_JSON, GROUP_METADATA)
 
 
-def _write_chunk(file: Path, block: np.ndarray, rows: int) -> None:
+def write_chunk(file: Path, block: np.ndarray, rows: int) -> None:
     """One chunk file; zarr v3 stores edge chunks padded to the full chunk shape, and so do we."""
     with open(file, "wb") as f:
         f.write(memoryview(block).cast("B"))
         f.write(bytes((rows - len(block)) * block[0].nbytes))
 
 
+def array_chunks(zarr_root: Path, name: str, data: np.ndarray, chunk_rows: int, attributes: dict | None = None
+                 ) -> list[tuple[Path, np.ndarray, int]]:
+    """Create raw zarr v3 array `name` under the group at `zarr_root` for `data`, chunked `chunk_rows` along axis 0
+    and whole along the others (its metadata, and the groups above it as needed), and return its chunks as
+    (file, block, rows) for write_chunk, in order."""
+    data = np.ascontiguousarray(data, data.dtype.newbyteorder("<"))
+    rows = max(1, min(chunk_rows, data.shape[0] or 1))
+    ensure_groups(zarr_root, name)
+    array_dir = Path(zarr_root) / name
+    array_dir.mkdir()
+    _write_json(array_dir / ZARR_JSON, array_metadata(data.shape, data.dtype, rows, attributes))
+    tail = ["0"] * (data.ndim - 1)
+    chunks = []
+    for i, start in enumerate(range(0, data.shape[0], rows)):
+        file = array_dir.joinpath("c", str(i), *tail)
+        file.parent.mkdir(parents=True, exist_ok=True)
+        chunks.append((file, data[start:start + rows], rows))
+    return chunks
+
+
 def write_arrays(zarr_root: Path, arrays: list[tuple[str, np.ndarray, int]], attributes: dict | None = None,
                  pool: Executor | None = None) -> None:
-    """Write each (name, data, chunk_rows) as a raw zarr v3 array under the group at `zarr_root`, chunked
-    `chunk_rows` along axis 0 and whole along the others; groups above them are made as needed. The chunk files
-    of all arrays are written on `pool` (threads) when given, else in turn."""
-    jobs = []
-    for name, data, chunk_rows in arrays:
-        data = np.ascontiguousarray(data, data.dtype.newbyteorder("<"))
-        rows = max(1, min(chunk_rows, data.shape[0] or 1))
-        ensure_groups(zarr_root, name)
-        array_dir = Path(zarr_root) / name
-        array_dir.mkdir()
-        _write_json(array_dir / ZARR_JSON, array_metadata(data.shape, data.dtype, rows, attributes))
-        tail = ["0"] * (data.ndim - 1)
-        for i, start in enumerate(range(0, data.shape[0], rows)):
-            file = array_dir.joinpath("c", str(i), *tail)
-            file.parent.mkdir(parents=True, exist_ok=True)
-            jobs.append((file, data[start:start + rows], rows))
+    """Write each (name, data, chunk_rows) as a raw array (array_chunks); the chunk files of all arrays are
+    written on `pool` (threads) when given, else in turn."""
+    jobs = [job for name, data, rows in arrays for job in array_chunks(zarr_root, name, data, rows, attributes)]
     jobs.sort(key=lambda job: -job[1].nbytes)  # largest first, so the threads finish together
     if pool is None:
         for job in jobs:
-            _write_chunk(*job)
+            write_chunk(*job)
     else:
-        list(pool.map(lambda job: _write_chunk(*job), jobs))
+        list(pool.map(lambda job: write_chunk(*job), jobs))
 
 
 class RowArray:

@@ -7,7 +7,7 @@ import os
 import re
 import shutil
 import socket
-from concurrent.futures import Executor, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +16,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from echo_data.store import layout
-from echo_data.store.arrays import write_arrays
+from echo_data.store.arrays import array_chunks, write_chunk
 from echo_data.store.episode import Episode
 from echo_data.store.errors import DatasetError
 from echo_data.store.metadata import atomic_write_text, new_dataset_meta, read_dataset_json
@@ -25,7 +25,6 @@ from echo_data.store.tables import EPISODES_SCHEMA, keysteps_table, steps_table
 _TMP_PREFIX = ".tmp-"
 _TMP_NAME = re.compile(r"^\.tmp-shard-\d+-(?P<host>.+)-(?P<pid>\d+)$")
 WRITE_THREADS = min(4, os.cpu_count() or 1)  # checks and chunk writes of a shard (numpy and file writes free the GIL)
-EVENT_CHECK_ROWS = 1 << 20  # events checked per task
 
 
 class DatasetWriter:
@@ -106,13 +105,40 @@ class DatasetWriter:
         return final
 
     def _build_shard(self, path: Path, episodes: list[Episode]) -> None:
-        with ThreadPoolExecutor(WRITE_THREADS, thread_name_prefix="shard-write") as pool:
-            for ep in episodes:
-                check_episode(ep, tuple(self.meta["rgb_size"]), tuple(self.meta["event_size"]), pool)
-            self._write_shard_files(path, episodes, pool)
-
-    def _write_shard_files(self, path: Path, episodes: list[Episode], pool: Executor) -> None:
+        """Check, then write: the events are checked a chunk at a time on the threads that write them, each chunk
+        right before its files (it is in cache then), while this thread writes the tables."""
+        for ep in episodes:
+            check_episode(ep, tuple(self.meta["rgb_size"]))
         events = [ep.events.typed() for ep in episodes]
+        first_rows = np.cumsum([0] + [len(ev) for ev in events[:-1]])
+        found = [(int(row), _FAULT_RANK["start"]) for row, ep, ev in zip(first_rows, episodes, events)
+                 if len(ev) and ev.t[0] < ep.t_us[0]]
+        all_events = type(events[0]).concatenate(events)
+        rgb = episodes[0].rgb if len(episodes) == 1 else np.concatenate([ep.rgb for ep in episodes])
+        zarr_root = path / layout.ARRAYS_ZARR
+        event_chunks = zip(*(array_chunks(zarr_root, name, values, layout.EVENT_CHUNK) for name, values in (
+            (layout.EVENTS_T, all_events.t), (layout.EVENTS_X, all_events.x), (layout.EVENTS_Y, all_events.y),
+            (layout.EVENTS_P, all_events.p))))
+        event_size = tuple(self.meta["event_size"])
+        with ThreadPoolExecutor(WRITE_THREADS, thread_name_prefix="shard-write") as pool:
+            faults = [pool.submit(_check_and_write_events, all_events, i * layout.EVENT_CHUNK, chunks, first_rows,
+                                  event_size) for i, chunks in enumerate(event_chunks)]
+            writes = [pool.submit(write_chunk, *job) for job in array_chunks(zarr_root, layout.RGB, rgb,
+                                                                              layout.RGB_CHUNK_FRAMES)]
+            offsets = self._write_tables(path, episodes, events)
+            writes += [pool.submit(write_chunk, *job) for job in array_chunks(
+                zarr_root, layout.FRAME_EVENT_OFFSETS, offsets, layout.EVENT_CHUNK)]
+            found += [fault for fault in (f.result() for f in faults) if fault is not None]
+            for w in writes:
+                w.result()
+        if found:  # the first episode's first fault in the order of EVENT_FAULTS
+            index = lambda row: int(np.searchsorted(first_rows, row, side="right")) - 1  # noqa: E731
+            row, rank = min(found, key=lambda fault: (index(fault[0]), fault[1]))
+            message = list(EVENT_FAULTS.values())[rank].format(w=event_size[1], h=event_size[0])
+            raise ValueError(f"episode {episodes[index(row)].episode}: {message}")
+
+    def _write_tables(self, path: Path, episodes: list[Episode], events: list) -> np.ndarray:
+        """steps, keysteps, episodes tables and shard.json; returns frame_event_offsets (F + 1,) int64."""
         offsets, steps, keysteps, rows = [], [], [], []
         frame_base = keystep_base = event_base = 0
         for ep, ev in zip(episodes, events):
@@ -125,15 +151,6 @@ class DatasetWriter:
             keystep_base += ep.num_keysteps
             event_base += len(ev)
         offsets.append(np.array([event_base], np.int64))
-        all_events = type(events[0]).concatenate(events)
-        rgb = episodes[0].rgb if len(episodes) == 1 else np.concatenate([ep.rgb for ep in episodes])
-        write_arrays(path / layout.ARRAYS_ZARR, [
-            (layout.RGB, rgb, layout.RGB_CHUNK_FRAMES),
-            (layout.EVENTS_T, all_events.t, layout.EVENT_CHUNK), (layout.EVENTS_X, all_events.x, layout.EVENT_CHUNK),
-            (layout.EVENTS_Y, all_events.y, layout.EVENT_CHUNK), (layout.EVENTS_P, all_events.p, layout.EVENT_CHUNK),
-            (layout.FRAME_EVENT_OFFSETS, np.concatenate(offsets), layout.EVENT_CHUNK),
-        ], pool=pool)
-
         pq.write_table(pa.concat_tables(steps), path / layout.STEPS_PARQUET)
         pq.write_table(pa.concat_tables(keysteps), path / layout.KEYSTEPS_PARQUET)
         pq.write_table(pa.Table.from_pylist(rows, schema=EPISODES_SCHEMA), path / layout.SHARD_EPISODES_PARQUET)
@@ -143,6 +160,7 @@ class DatasetWriter:
             "num_frames": frame_base, "num_keysteps": keystep_base, "num_events": event_base,
         }
         (path / layout.SHARD_JSON).write_text(json.dumps(shard_meta, indent=2) + "\n")
+        return np.concatenate(offsets)
 
     def finish(self) -> Path:
         """Rebuild root/episodes.parquet from all shards in place (also those written on other hosts)."""
@@ -160,10 +178,9 @@ def episode_row(ep: Episode, shard: str, frame_start: int, keystep_start: int, e
     }
 
 
-def check_episode(ep: Episode, rgb_size: tuple[int, int], event_size: tuple[int, int], pool: Executor | None = None
-                  ) -> None:
-    """Raise ValueError naming the first field of `ep` that does not fit format v1. The events are checked in
-    blocks, on `pool` (threads) when given."""
+def check_episode(ep: Episode, rgb_size: tuple[int, int]) -> None:
+    """Raise ValueError naming the first field of `ep` that does not fit format v1; the events are checked as they
+    are written (_check_and_write_events)."""
     f, k = ep.num_frames, ep.num_keysteps
     name = f"episode {ep.episode}"
     if f < 1 or ep.rgb.shape != (f,) + tuple(rgb_size) + (3,) or ep.rgb.dtype != np.uint8:
@@ -180,33 +197,34 @@ def check_episode(ep: Episode, rgb_size: tuple[int, int], event_size: tuple[int,
         raise ValueError(f"{name}: keystep_frame must start at 0, increase strictly and stay below {f}")
     if ep.keystep_target_pos.shape != (k, 3) or ep.keystep_target_quat.shape != (k, 4) or ep.keystep_gripper.shape != (k,):
         raise ValueError(f"{name}: keystep targets must be (K, 3), (K, 4) and (K,) with K = {k}")
-    ev = ep.events
-    if not len(ev):
-        return
-    starts = range(0, len(ev), EVENT_CHECK_ROWS)
-    block_fault = lambda a: _event_fault(ev, a, a + EVENT_CHECK_ROWS, event_size)  # noqa: E731
-    faults = set(pool.map(block_fault, starts) if pool is not None else map(block_fault, starts))
-    if ev.t[0] < ep.t_us[0]:
-        faults.add("start")
-    messages = {"order": "events must be sorted by t", "start": "events start before the first frame",
-                "sensor": f"event coordinates outside the {event_size[1]}x{event_size[0]} sensor",
-                "polarity": "event polarity must be +1 or -1"}
-    for fault, message in messages.items():  # the first in this order
-        if fault in faults:
-            raise ValueError(f"{name}: {message}")
 
 
-def _event_fault(ev, a: int, b: int, event_size: tuple[int, int]) -> str | None:
-    """The first fault of events [a, b), their order checked from row a - 1 on: "order", "sensor", "polarity", or
-    None. Block by block, no temporary is the size of all events (an import hands over ~10^8)."""
+# An episode's event faults, in the order they are reported.
+EVENT_FAULTS = {"order": "events must be sorted by t", "start": "events start before the first frame",
+                "sensor": "event coordinates outside the {w}x{h} sensor", "polarity": "event polarity must be +1 or -1"}
+_FAULT_RANK = {kind: i for i, kind in enumerate(EVENT_FAULTS)}
+
+
+def _check_and_write_events(ev, a: int, chunks: tuple, first_rows: np.ndarray, event_size: tuple[int, int]
+                            ) -> tuple[int, int] | None:
+    """Check the shard's events from row a on (one chunk of t, x, y, p; the order from row a - 1 on, except at an
+    episode's first row), then write the chunk files unless a check fails. Returns None, or (first row of the
+    fault, its rank in EVENT_FAULTS)."""
+    b = a + len(chunks[0][1])
     t = ev.t[max(a - 1, 0):b]
-    if np.less(t[1:], t[:-1]).any():
-        return "order"
+    down = np.less(t[1:], t[:-1])
+    if down.any():
+        rows = np.flatnonzero(down) + max(a - 1, 0) + 1
+        rows = rows[~np.isin(rows, first_rows)]
+        if len(rows):
+            return int(rows[0]), _FAULT_RANK["order"]
     x, y, p = ev.x[a:b], ev.y[a:b], ev.p[a:b]
     if x.max() >= event_size[1] or y.max() >= event_size[0]:
-        return "sensor"
+        return a + int(np.argmax((x >= event_size[1]) | (y >= event_size[0]))), _FAULT_RANK["sensor"]
     if p.min() < -1 or p.max() > 1 or np.count_nonzero(p) != len(p):
-        return "polarity"
+        return a + int(np.argmax((p != 1) & (p != -1))), _FAULT_RANK["polarity"]
+    for job in chunks:
+        write_chunk(*job)
     return None
 
 
