@@ -7,7 +7,7 @@ Writes a synthetic recording (EVT3 EventPacket every 1 ms of sensor time as the 
 and prints events/s, import / read and (import - read) / read -- what decoding and writing cost on top of the
 read, in units of the read -- for zstd-compressed and uncompressed chunks, with the import split into our part
 (read + decode on a worker thread + building the episode) and the store's DatasetWriter.write_shard.
-Usage: python bench/mcap.py [--events 8000000] [--seconds 4] [--repeats 3]
+Usage: python bench/mcap.py [--events 8000000] [--seconds 4] [--repeats 5]
 """
 from __future__ import annotations
 
@@ -106,7 +106,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--events", type=int, default=8_000_000)
     ap.add_argument("--seconds", type=float, default=4.0)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="echo-bench-mcap-"))
     try:

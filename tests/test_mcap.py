@@ -380,6 +380,11 @@ def test_errors_name_the_file_and_list_topics(tmp_path, episode):
     res = runner.invoke(app, ["import-mcap", str(no_events), "--out", str(tmp_path / "x")])
     assert res.exit_code == 1
     assert res.output.strip().splitlines()[-1].startswith(f"error: {no_events}: no events topic")
+    (tmp_path / "notes.mcap").write_text("not a recording")
+    res = runner.invoke(app, ["import-mcap", str(tmp_path / "notes.mcap"), "--out", str(tmp_path / "y")])
+    assert res.exit_code == 1 and res.output.strip().splitlines()[-1] == (
+        f"error: {tmp_path / 'notes.mcap'}: not an MCAP file (its first bytes are not the MCAP magic) "
+        "(give a recording made with ros2 bag record -s mcap, or its folder)")
     res = runner.invoke(app, ["export-mcap", str(tmp_path / "x"), "--episode", "0", "--out", str(tmp_path / "a.bag")])
     assert res.exit_code == 2 and res.output.strip() == f"error: --out: {tmp_path / 'a.bag'}: use a .mcap file name"
     res = runner.invoke(app, ["import-mcap", str(no_events), "--out", str(tmp_path / "x"), "--keysteps", "k.json"])

@@ -332,11 +332,14 @@ def list_topics(files: list[Path]) -> tuple[dict[str, str], dict[str, int]]:
                 continue
             f.seek(0)
             schemas: dict[int, str] = {}
-            for record in _definitions(_records(f, ReadStats(path, path.stat().st_size), lambda n: None)):
+            stats = ReadStats(path, path.stat().st_size)
+            for record in _definitions(_records(f, stats, lambda n: None)):
                 if isinstance(record, Schema):
                     schemas[record.id] = record.name
                 elif isinstance(record, Channel) and record.schema_id in schemas:
                     topics.setdefault(record.topic, schemas[record.schema_id])
+            if stats.bytes_read == 0:
+                raise DatasetError(path, stats.error, "give a recording made with ros2 bag record -s mcap, or its folder")
     return topics, counts
 
 
