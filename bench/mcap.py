@@ -6,7 +6,8 @@ Writes a synthetic recording (EVT3 EventPacket every 1 ms of sensor time as the 
   import  `import_mcap` end to end: read, decode EVT3, images and joints, build the episode, write the shard
 and prints events/s, import / read and (import - read) / read -- what decoding and writing cost on top of the
 read, in units of the read -- for zstd-compressed and uncompressed chunks, with the import split into our part
-(read + decode on a worker thread + building the episode) and the store's DatasetWriter.write_shard.
+(read + decode on a worker thread + building the episode) and the store's DatasetWriter.write_shard. What an
+import writes is deleted after each run, outside the timing.
 Usage: python bench/mcap.py [--events 8000000] [--seconds 4] [--repeats 5]
 """
 from __future__ import annotations
@@ -93,12 +94,15 @@ def bare_read(path: Path) -> int:
     return n
 
 
-def best(fn, repeats: int) -> float:
+def best(fn, repeats: int, out: Path | None = None) -> float:
+    """Shortest of `repeats` calls of fn; `out` (what fn writes) is deleted after each call, outside the timing."""
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
+        if out is not None:
+            shutil.rmtree(out)
     return min(times)
 
 
@@ -118,26 +122,17 @@ def main() -> None:
             path = work / f"rec-{compression.name.lower()}.mcap"
             write_recording(path, events, args.seconds, compression)
             read_s = best(lambda: bare_read(path), args.repeats)
-            runs = iter(range(3 * args.repeats))
-
-            def run_import():
-                out = work / f"ds-{next(runs)}"
-                import_mcap([path], out, progress=False)
-                shutil.rmtree(out)
+            out = work / "ds"
 
             def run_decode():
                 rec = read_recording(recording_files(path), TopicChoice())
                 return build_episodes(rec, ImportConfig(), 0, True, path)[0]
 
-            def run_write():
-                out = work / f"ds-{next(runs)}"
-                DatasetWriter(out, {}, episodes[0].rgb.shape[1:3], (HEIGHT, WIDTH)).write_shard(episodes)
-                shutil.rmtree(out)
-
-            import_s = best(run_import, args.repeats)
+            import_s = best(lambda: import_mcap([path], out, progress=False), args.repeats, out)
             decode_s = best(run_decode, args.repeats)
             episodes = run_decode()
-            write_s = best(run_write, args.repeats)
+            write_s = best(lambda: DatasetWriter(out, {}, episodes[0].rgb.shape[1:3], (HEIGHT, WIDTH)).write_shard(
+                episodes), args.repeats, out)
             mev = len(events) / 1e6
             print(f"{compression.name.lower():>5} chunks: {path.stat().st_size / 2**20:.0f} MiB, {mev:.1f} M events | "
                   f"bare mcap read {read_s:.3f} s ({mev / read_s:.0f} Mev/s) | import {import_s:.3f} s "

@@ -12,6 +12,8 @@ index records are skipped unread.
 from __future__ import annotations
 
 import io
+import mmap
+import os
 import re
 import struct
 from collections import deque
@@ -211,31 +213,30 @@ class MessageRun:
 _CUT = -1  # a pseudo opcode: the file cannot be read from here on
 
 
-def _top_level(f: io.BufferedReader, size: int) -> Iterator[tuple[int, int, int, bytes | str]]:
+def _top_level(buf: memoryview) -> Iterator[tuple[int, int, int, memoryview | str]]:
     """(start, end, opcode, body) of the top-level records worth reading, ending with (start, start, _CUT, why) if
     the data section stops without DataEnd or Footer. Index, statistics and attachment records are skipped unread
     (parsing the message indexes after every chunk cost a fifth of the read); a record that runs past the end of
     the file is where a killed recorder stopped."""
-    if f.read(len(_MAGIC)) != _MAGIC:
+    size = len(buf)
+    if buf[: len(_MAGIC)] != _MAGIC:
         yield 0, 0, _CUT, "not an MCAP file (its first bytes are not the MCAP magic)"
         return
     start = len(_MAGIC)
     while True:
-        head = f.read(_RECORD_HEAD.size)
-        if len(head) < _RECORD_HEAD.size:
-            yield start, start, _CUT, "the file ends inside a record header" if head else "the file ends with no DataEnd or Footer"
+        if start + _RECORD_HEAD.size > size:
+            yield start, start, _CUT, ("the file ends inside a record header" if start < size
+                                       else "the file ends with no DataEnd or Footer")
             return
-        opcode, length = _RECORD_HEAD.unpack(head)
+        opcode, length = _RECORD_HEAD.unpack_from(buf, start)
         end = start + _RECORD_HEAD.size + length
         if end > size:
             yield start, start, _CUT, "the last record runs past the end of the file"
             return
         if opcode in _KEPT:
-            yield start, end, opcode, f.read(length)
+            yield start, end, opcode, buf[start + _RECORD_HEAD.size: end]
             if opcode in (Opcode.DATA_END, Opcode.FOOTER):  # every message is in; the summary repeats the index
                 return
-        else:
-            f.seek(length, io.SEEK_CUR)
         start = end
 
 
@@ -247,7 +248,7 @@ def _parsed(opcode: int, body: bytes) -> list:
     return []
 
 
-def _records(f: io.BufferedReader, stats: ReadStats, on_bytes) -> Iterator:
+def _records(buf: memoryview, stats: ReadStats, on_bytes) -> Iterator:
     """Records of an open file in order (a chunk as one Chunk); stops quietly at the first unreadable byte.
 
     Chunks are decompressed and indexed LOOKAHEAD_CHUNKS ahead on a thread (zstd, lz4 and the compiled index
@@ -255,13 +256,13 @@ def _records(f: io.BufferedReader, stats: ReadStats, on_bytes) -> Iterator:
     with ThreadPoolExecutor(1, thread_name_prefix="mcap-chunks") as pool:
         ahead: deque[tuple[int, int, int, Future | bytes | str]] = deque()
         try:
-            for start, end, opcode, body in _top_level(f, stats.size):
+            for start, end, opcode, body in _top_level(buf):
                 ahead.append((start, end, opcode, pool.submit(Chunk.from_body, body) if opcode == Opcode.CHUNK else body))
                 while len(ahead) > LOOKAHEAD_CHUNKS or (ahead and not isinstance(ahead[-1][3], Future)):
-                    if not (yield from _walk(ahead.popleft(), f, stats, on_bytes)):
+                    if not (yield from _walk(ahead.popleft(), buf, stats, on_bytes)):
                         return
             while ahead:
-                if not (yield from _walk(ahead.popleft(), f, stats, on_bytes)):
+                if not (yield from _walk(ahead.popleft(), buf, stats, on_bytes)):
                     return
         finally:
             for *_, job in ahead:
@@ -269,21 +270,21 @@ def _records(f: io.BufferedReader, stats: ReadStats, on_bytes) -> Iterator:
                     job.cancel()
 
 
-def _walk(entry, f: io.BufferedReader, stats: ReadStats, on_bytes):
+def _walk(entry, buf: memoryview, stats: ReadStats, on_bytes):
     """Yield the records of one top-level record; returns False where reading stops (cut, error, or the end)."""
     start, end, opcode, job = entry
     on_bytes(start - stats.bytes_read)  # the skipped records before this one
     stats.bytes_read = start
     if opcode == _CUT:
         stats.error = job
-        _describe_cut(f, stats)
+        _describe_cut(buf, stats)
         on_bytes(stats.size - stats.bytes_read)
         return False
     try:
         inner = [job.result()] if isinstance(job, Future) else _parsed(opcode, job)
     except Exception as exc:  # any parse failure past this point means the rest of the file is unreadable
         stats.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        _describe_cut(f, stats)
+        _describe_cut(buf, stats)
         on_bytes(stats.size - stats.bytes_read)
         return False
     if opcode in (Opcode.DATA_END, Opcode.FOOTER):
@@ -297,16 +298,24 @@ def _walk(entry, f: io.BufferedReader, stats: ReadStats, on_bytes):
     return True
 
 
-def _describe_cut(f: io.BufferedReader, stats: ReadStats) -> None:
+def _describe_cut(buf: memoryview, stats: ReadStats) -> None:
     """Read what the header of the record cut short says: its size and, for a chunk, its messages' time span."""
-    f.seek(stats.bytes_read)
-    head = f.read(25)
+    head = buf[stats.bytes_read: stats.bytes_read + 25]
     if len(head) >= 9:
         opcode, length = struct.unpack_from("<BQ", head)
         stats.cut_record_bytes = 9 + length
         stats.cut_record_kind = Opcode(opcode).name if opcode in Opcode._value2member_map_ else f"opcode {opcode}"
         if opcode == Opcode.CHUNK and len(head) >= 25:
             stats.cut_chunk_span_ns = struct.unpack_from("<QQ", head, 9)
+
+
+def _mapped(path: Path) -> memoryview:
+    """The file's bytes, memory-mapped read-only: records are sliced out of it without copies, and the slices stay
+    valid after the file is closed."""
+    with open(path, "rb") as f:
+        if os.fstat(f.fileno()).st_size == 0:
+            return memoryview(b"")
+        return memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
 
 
 def list_topics(files: list[Path]) -> tuple[dict[str, str], dict[str, int]]:
@@ -330,10 +339,10 @@ def list_topics(files: list[Path]) -> tuple[dict[str, str], dict[str, int]]:
                     if channel.id in message_counts:
                         counts[channel.topic] = counts.get(channel.topic, 0) + message_counts[channel.id]
                 continue
-            f.seek(0)
             schemas: dict[int, str] = {}
-            stats = ReadStats(path, path.stat().st_size)
-            for record in _definitions(_records(f, stats, lambda n: None)):
+            buf = _mapped(path)
+            stats = ReadStats(path, len(buf))
+            for record in _definitions(_records(buf, stats, lambda n: None)):
                 if isinstance(record, Schema):
                     schemas[record.id] = record.name
                 elif isinstance(record, Channel) and record.schema_id in schemas:
@@ -361,22 +370,22 @@ def read_messages(files: list[Path], topics: set[str], stats: list[ReadStats], o
     Appends one ReadStats per file to `stats` (filled in as the file is read); on_bytes(n) reports progress.
     """
     for path in files:
-        st = ReadStats(path, path.stat().st_size)
+        buf = _mapped(path)
+        st = ReadStats(path, len(buf))
         stats.append(st)
         wanted: dict[int, str] = {}
-        with open(path, "rb") as f:
-            for record in _records(f, st, on_bytes):
-                if isinstance(record, Chunk):
-                    for definition in record.definitions():  # a channel comes before its messages
-                        if isinstance(definition, Channel) and definition.topic in topics:
-                            wanted[definition.id] = definition.topic
-                    yield from _chunk_messages(record, wanted, runs)
-                elif isinstance(record, Message):
-                    topic = wanted.get(record.channel_id)
-                    if topic is not None:
-                        yield topic, record.log_time, record.data
-                elif isinstance(record, Channel) and record.topic in topics:
-                    wanted[record.id] = record.topic
+        for record in _records(buf, st, on_bytes):
+            if isinstance(record, Chunk):
+                for definition in record.definitions():  # a channel comes before its messages
+                    if isinstance(definition, Channel) and definition.topic in topics:
+                        wanted[definition.id] = definition.topic
+                yield from _chunk_messages(record, wanted, runs)
+            elif isinstance(record, Message):
+                topic = wanted.get(record.channel_id)
+                if topic is not None:
+                    yield topic, record.log_time, record.data
+            elif isinstance(record, Channel) and record.topic in topics:
+                wanted[record.id] = record.topic
 
 
 def _chunk_messages(chunk: Chunk, wanted: dict[int, str], runs: frozenset[str]) -> Iterator:
