@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from echo_data.io.evt3 import ROOM, WRAP_US, Evt3Decoder, Evt3Encoder, empty_events, resized
+from echo_data.io.evt3 import WRAP_US, Evt3Decoder, Evt3Encoder, empty_events
 from echo_data.io.evt3_pipeline import Evt3Pipeline
 from echo_data.store.episode import EventArrays
 
@@ -137,21 +137,17 @@ def test_matches_reference_on_random_streams_in_any_pieces(seed):
 
 
 def test_decoding_resumes_wherever_the_arrays_fill_up():
-    """Arrays a few rows too small make the decoder stop and resume all over the stream, inside packets too."""
+    """Arrays too small from the start make the decoder stop, move its rows to larger arrays and resume, at many
+    places of the stream (inside packets too)."""
     rng = np.random.default_rng(4)
     words = random_words(rng, 5_000)
     ends = np.sort(rng.integers(0, len(words), 30))
     expected, expected_ends = Evt3Decoder(64, 64).decode(words, ends)
-    grows = []
-
-    def grow(out, rows):
-        grows.append(rows)
-        return resized(out, rows, rows + ROOM + 3)
-
-    out, n, got_ends = Evt3Decoder(64, 64).decode_into(words, ends, empty_events(2), 0, grow)
-    assert as_tuples(EventArrays(out.t[:n], out.x[:n], out.y[:n], out.p[:n])) == as_tuples(expected)
-    assert got_ends.tolist() == expected_ends.tolist()
-    assert len(grows) > 100
+    for rows in range(0, 60, 3):
+        out, n, got_ends = Evt3Decoder(64, 64).decode_into(words, ends, empty_events(rows), 0)
+        assert len(out.t) > rows
+        assert as_tuples(EventArrays(out.t[:n], out.x[:n], out.y[:n], out.p[:n])) == as_tuples(expected)
+        assert got_ends.tolist() == expected_ends.tolist()
 
 
 def test_packet_event_ends():

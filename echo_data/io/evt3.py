@@ -43,7 +43,7 @@ def _decode(words, i, packet_ends, k, width, height, state, t, x, y, p, n, packe
     An ADDR_X row is written before knowing whether it is on the sensor and `n` advances only if it is, so the
     hottest word takes no data-dependent branch; ADDR_X / ADDR_Y before the first valid time match no code; the
     indices are unsigned (no negative-index wraparound) and the room is checked once per run of words that cannot
-    fill it (-30% in all). Order is checked per event, not per time word: a TIME_HIGH pairs the new high bits
+    fill it (together 30% less time per word). Order is checked per event, not per time word: a TIME_HIGH pairs the new high bits
     with the old low bits until its TIME_LOW arrives, a time no event carries.
     """
     ey = state[_Y]
@@ -172,10 +172,10 @@ class Evt3Decoder:
         out, n, packet_event_ends = self.decode_into(words, packet_ends, empty_events(len(words) + ROOM), 0)
         return EventArrays(out.t[:n], out.x[:n], out.y[:n], out.p[:n]), packet_event_ends
 
-    def decode_into(self, words: np.ndarray, packet_ends: np.ndarray | None, out: EventArrays, start: int,
-                    grow=None) -> tuple[EventArrays, int, np.ndarray]:
-        """Decode into `out` from row `start`. Whenever fewer than ROOM rows are left, `grow(out, rows)` must return
-        larger arrays holding out's first `rows` rows (by default `doubled`).
+    def decode_into(self, words: np.ndarray, packet_ends: np.ndarray | None, out: EventArrays, start: int
+                    ) -> tuple[EventArrays, int, np.ndarray]:
+        """Decode into `out` from row `start`; whenever fewer than ROOM rows are left, the decode stops, the rows
+        so far move to arrays twice as large and it resumes where it stopped.
 
         Returns (the arrays written last, the row after the last event, (P,) int64 rows at each packet end,
         counted from `start`).
@@ -192,17 +192,12 @@ class Evt3Decoder:
             self.events_out_of_order += int(backwards)
             if k > len(ends):
                 return out, int(n), packet_event_ends - start
-            out = (grow or doubled)(out, int(n))
+            out = doubled(out, int(n))
 
 
 def doubled(events: EventArrays, rows: int) -> EventArrays:
     """Uninitialised arrays with twice the rows (ROOM more at least) holding the first `rows` rows of `events`."""
-    return resized(events, rows, max(2 * len(events), rows + ROOM))
-
-
-def resized(events: EventArrays, rows: int, size: int) -> EventArrays:
-    """Uninitialised (size,) arrays holding the first `rows` rows of `events`."""
-    out = empty_events(size)
+    out = empty_events(max(2 * len(events), rows + ROOM))
     for name in "txyp":
         getattr(out, name)[:rows] = getattr(events, name)[:rows]
     return out

@@ -1,13 +1,14 @@
 """Reading MCAP recordings: a file, or a rosbag2 directory of split .mcap files, as one stream of raw messages.
 
-Records are read in file order, so a recording whose writer was killed (no footer, no summary, a half-written
-last chunk) reads up to its last complete record; `ReadStats` says how many bytes were past that point. Topics
-are listed from the summary when the file has one (mcap's reader), else by reading the file.
+Records are read in file order, so a recording whose writer was killed (no footer, no summary, a half-written last
+chunk) reads up to its last complete record; `ReadStats` says how many bytes were past that point. Topics are
+listed from the summary when the file has one (mcap's reader), else by reading the file.
 
-The records are walked here with struct offsets, the top level and each chunk (decompressed whole): a message's
-data comes out as a memoryview of the decompressed chunk instead of a copy read through mcap's per-field stream
-(the messages of an event topic arrive ~1000 times a second, and that stream was half of the read time), and the
-index records are skipped unread.
+The file is memory-mapped and walked here: the top level with struct offsets (index records skipped unread), each
+chunk decompressed whole and indexed by compiled code on a look-ahead thread. A message's data comes out as a
+view of the decompressed chunk, not a copy read through mcap's per-field stream, and the messages of a topic that
+comes ~1000 times a second (events) can come a chunk at a time as offsets (MessageRun): Python objects per message
+were most of the read time.
 """
 from __future__ import annotations
 
@@ -240,7 +241,7 @@ def _top_level(buf: memoryview) -> Iterator[tuple[int, int, int, memoryview | st
         start = end
 
 
-def _parsed(opcode: int, body: bytes) -> list:
+def _parsed(opcode: int, body: memoryview) -> list:
     if opcode == Opcode.MESSAGE:
         return [_message(body, memoryview(body), 0, len(body))]
     if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
@@ -249,15 +250,16 @@ def _parsed(opcode: int, body: bytes) -> list:
 
 
 def _records(buf: memoryview, stats: ReadStats, on_bytes) -> Iterator:
-    """Records of an open file in order (a chunk as one Chunk); stops quietly at the first unreadable byte.
+    """Records of a mapped file in order (a chunk as one Chunk); stops quietly at the first unreadable byte.
 
     Chunks are decompressed and indexed LOOKAHEAD_CHUNKS ahead on a thread (zstd, lz4 and the compiled index
     release the GIL) while the caller handles the messages of the current one."""
     with ThreadPoolExecutor(1, thread_name_prefix="mcap-chunks") as pool:
-        ahead: deque[tuple[int, int, int, Future | bytes | str]] = deque()
+        ahead: deque[tuple[int, int, int, Future | memoryview | str]] = deque()
         try:
             for start, end, opcode, body in _top_level(buf):
                 ahead.append((start, end, opcode, pool.submit(Chunk.from_body, body) if opcode == Opcode.CHUNK else body))
+                # walk the oldest once enough chunks are in flight, and everything at a record that is no chunk
                 while len(ahead) > LOOKAHEAD_CHUNKS or (ahead and not isinstance(ahead[-1][3], Future)):
                     if not (yield from _walk(ahead.popleft(), buf, stats, on_bytes)):
                         return
