@@ -177,11 +177,12 @@ def test_events_are_checked_chunk_by_chunk(tmp_path, monkeypatch, fault, message
     chunk, is found and names its episode; the drop in t where a shard's second episode starts is no fault."""
     from echo_data.store import layout
 
-    monkeypatch.setattr(layout, "EVENT_CHUNK", 7)
+    chunk = 4099
+    monkeypatch.setattr(layout, "EVENT_CHUNK", chunk)
     eps = [synthetic_episode(0, 0), synthetic_episode(1, 0)]
     ev = eps[1].events
-    assert len(eps[0].events) % 7 and len(ev) > 30  # episode 1 starts inside a chunk
-    edge = 7 * (len(ev) // 14) - len(eps[0].events) % 7  # a chunk's first row, counted in the shard
+    assert len(eps[0].events) % chunk and len(ev) > 10 * chunk  # episode 1 starts inside a chunk
+    edge = chunk * (len(ev) // (2 * chunk)) - len(eps[0].events) % chunk  # a chunk's first row, counted in the shard
     if fault == "order":
         ev.t[edge] = ev.t[edge - 1] - 1  # the first row of a chunk before the last of the one before
     elif fault == "start":
