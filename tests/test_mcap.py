@@ -67,13 +67,14 @@ def event_messages(kind: str, ev: EventArrays, width: int, height: int, rng):
     encoder = Evt3Encoder()
     for seq, (a, b) in enumerate(packets(ev.t)):
         t, x, y, p = ev.t[a:b], ev.x[a:b], ev.y[a:b], ev.p[a:b]
-        if kind == "evt3":
+        if kind.startswith("evt3"):
             sensor = t + SENSOR0_US
             latency = 0 if seq == 3 else int(rng.integers(0, 2_000_000))  # ns after the last event
             ns = int(host_ns(t[-1])) + latency
             words = encoder.encode(EventArrays(sensor, x, y, p))
+            big = kind == "evt3-mixed-endian" and 100 <= seq < 130  # their chunks go message by message, the rest as runs
             yield ns, {"header": header(ns), "height": height, "width": width, "seq": seq, "time_base": 0,
-                       "encoding": "evt3", "is_bigendian": False, "events": words.astype("<u2").tobytes()}
+                       "encoding": "evt3", "is_bigendian": big, "events": words.astype(">u2" if big else "<u2").tobytes()}
         elif kind == "mono":
             window = int(t[0]) // PACKET_US * PACKET_US
             time_base = (SENSOR0_US + window) * 1000
@@ -100,7 +101,7 @@ def image_message(rgb: np.ndarray, ns: int, encoding: str):
             "step": w * data.shape[2], "data": np.ascontiguousarray(data).tobytes()}
 
 
-EVENT_TYPE = {"evt3": msgdefs.EVENT_PACKET, "mono": msgdefs.EVENT_PACKET, "dvs": msgdefs.DVS_EVENT_ARRAY,
+EVENT_TYPE = {"evt3": msgdefs.EVENT_PACKET, "evt3-mixed-endian": msgdefs.EVENT_PACKET, "mono": msgdefs.EVENT_PACKET, "dvs": msgdefs.DVS_EVENT_ARRAY,
               "prophesee": msgdefs.PROPHESEE_EVENT_ARRAY}
 
 
@@ -160,10 +161,11 @@ def assert_same_events(got: EventArrays, want: EventArrays):
 CONFIG = ImportConfig(gripper_joint="finger")
 
 
-@pytest.mark.parametrize("kind", ["evt3", "mono", "dvs", "prophesee"])
+@pytest.mark.parametrize("kind", ["evt3", "evt3-mixed-endian", "mono", "dvs", "prophesee"])
 def test_import_each_event_message_type_exactly(tmp_path, episode, kind):
     ep, events = episode
-    (path,) = write_recording([tmp_path / f"{kind}.mcap"], ep, events, kind)
+    chunk_size = 1 << 13 if kind == "evt3-mixed-endian" else 1 << 20  # many chunks, with and without big-endian
+    (path,) = write_recording([tmp_path / f"{kind}.mcap"], ep, events, kind, chunk_size=chunk_size)
     result = import_mcap([path], tmp_path / "ds", CONFIG, progress=False)
     assert result.episodes_written == [0]
     got = Dataset(tmp_path / "ds").episode(0)
@@ -178,9 +180,9 @@ def test_import_each_event_message_type_exactly(tmp_path, episode, kind):
     report = json.loads((tmp_path / "ds" / "imports" / "input-0000.json").read_text())
     assert report["events"]["before_first_frame"] == 50 and report["events"]["after_last_frame"] == 30
     assert report["topics"]["events"] == {"topic": "/dvs/events", "type": EVENT_TYPE[kind]}
-    offset = {"evt3": HOST0_NS - SENSOR0_US * 1000, "mono": HOST0_NS - SENSOR0_US * 1000}.get(kind, 0)
+    offset = 0 if kind in ("dvs", "prophesee") else HOST0_NS - SENSOR0_US * 1000
     assert report["events"]["sensor_to_host_offset_ns"] == offset
-    if kind == "evt3":
+    if kind.startswith("evt3"):
         assert 0 < report["events"]["median_latency_ns"] < 2_000_000
 
 
