@@ -10,7 +10,7 @@ import pytest
 import zarr
 
 from echo_data.store import Dataset, DatasetError, DatasetWriter, StageConflict
-from echo_data.store.arrays import array_metadata, write_arrays
+from echo_data.store.arrays import array_chunks, array_metadata, write_array, write_chunk
 from echo_data.store.export_schemas import schema_files
 from echo_data.store.stages import begin_stage, shard_has_stage, write_shard_array
 from echo_data.store.synthetic import synthetic_config, synthetic_dataset, synthetic_episode
@@ -79,9 +79,9 @@ def test_arrays_are_written_as_zarr_writes_them(tmp_path, dtype):
     meta = {n: json.loads((tmp_path / "ref.zarr" / n).read_text()) for n in ("zarr.json", "a/zarr.json", "a/b/zarr.json")}
     assert array_metadata(shape, dtype, 4, {"k": 1}) == meta["a/b/zarr.json"]
     data = (np.arange(60).reshape(shape) % 100 - 20).astype(dtype)
-    write_arrays(tmp_path / "ours.zarr", [("a/b", data, 4)], {"k": 1})
-    with ThreadPoolExecutor(2) as pool:
-        write_arrays(tmp_path / "threads.zarr", [("a/b", data, 4)], {"k": 1}, pool)
+    write_array(tmp_path / "ours.zarr", "a/b", data, 4, {"k": 1})
+    with ThreadPoolExecutor(2) as pool:  # as the shard writer does
+        list(pool.map(lambda job: write_chunk(*job), array_chunks(tmp_path / "threads.zarr", "a/b", data, 4, {"k": 1})))
     for name, want in meta.items():
         assert json.loads((tmp_path / "ours.zarr" / name).read_text()) == want
     got = zarr.open_array(str(tmp_path / "ours.zarr" / "a/b"), mode="r")

@@ -103,15 +103,12 @@ class EventTopicDecoder:
         """Decode a chunk's messages at once: little-endian evt3 packets have their headers read in compiled code
         and their payloads handed over as offsets; any other run goes message by message through `add`."""
         heads = evt3_packet_heads(run.data, run.starts, run.ends) if self.msg_type == msgdefs.EVENT_PACKET else None
-        if heads is None or not heads[-1].all() or self.encoding not in ("", "evt3"):
-            for i in range(len(run)):
+        if (heads is None or not heads[-1].all() or self.encoding not in ("", "evt3")
+                or len(set(heads[1].tolist())) > 1 or len(set(heads[2].tolist())) > 1):
+            for i in range(len(run)):  # the message-by-message path, and its errors
                 self.add(run.message(i), int(log_times_ns[i]))
             return
         stamp, height, width, first, last, _ = heads
-        if (height != height[0]).any() or (width != width[0]).any():
-            for i in range(len(run)):  # raises the error naming the switch
-                self.add(run.message(i), int(log_times_ns[i]))
-            return
         self._set_geometry("evt3", int(width[0]), int(height[0]))
         if self._evt3 is None:
             self._evt3 = Evt3Pipeline(self.width, self.height, self.expected_messages)

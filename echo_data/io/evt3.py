@@ -192,10 +192,10 @@ class Evt3Decoder:
             self.events_out_of_order += int(backwards)
             if k > len(ends):
                 return out, int(n), packet_event_ends - start
-            out = doubled(out, int(n))
+            out = _doubled(out, int(n))
 
 
-def doubled(events: EventArrays, rows: int) -> EventArrays:
+def _doubled(events: EventArrays, rows: int) -> EventArrays:
     """Uninitialised arrays with twice the rows (ROOM more at least) holding the first `rows` rows of `events`."""
     out = empty_events(max(2 * len(events), rows + ROOM))
     for name in "txyp":

@@ -3,8 +3,8 @@
 Raw chunks cost disk space but make a random frame or event-window read a memcpy, at the speed of a plain
 memmap (bench/store.py); zarr's own per-call overhead is ~100x a 50 kB frame copy. Writing is ours too: the
 metadata is the zarr.json that zarr 3.1 writes for such an array (a test compares them for every dtype), without
-its async store (~3 ms per array), and the chunk files are plain file writes, spread over threads (a write releases
-the GIL, and an import hands over ~10^8 bytes of events). Any zarr v3 reader opens the arrays; arrays re-encoded
+its async store (~3 ms per array), and the chunk files are plain file writes, which the shard writer spreads over
+threads (a write releases the GIL, and an import hands over ~10^8 bytes of events). Any zarr v3 reader opens the arrays; arrays re-encoded
 with compression are still read, through zarr.
 """
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 from collections import OrderedDict
-from concurrent.futures import Executor
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +65,7 @@ def _write_json(path: Path, meta: dict) -> None:
     path.write_text(json.dumps(meta, indent=2))
 
 
-def ensure_groups(zarr_root: Path, name: str) -> None:
+def _ensure_groups(zarr_root: Path, name: str) -> None:
     """Make the root group and every group above array `name` (like "events/t") where they do not exist yet."""
     node = Path(zarr_root)
     for part in [""] + name.split("/")[:-1]:
@@ -90,7 +89,7 @@ def array_chunks(zarr_root: Path, name: str, data: np.ndarray, chunk_rows: int, 
     (file, block, rows) for write_chunk, in order."""
     data = np.ascontiguousarray(data, data.dtype.newbyteorder("<"))
     rows = max(1, min(chunk_rows, data.shape[0] or 1))
-    ensure_groups(zarr_root, name)
+    _ensure_groups(zarr_root, name)
     array_dir = Path(zarr_root) / name
     array_dir.mkdir()
     _write_json(array_dir / ZARR_JSON, array_metadata(data.shape, data.dtype, rows, attributes))
@@ -103,17 +102,10 @@ def array_chunks(zarr_root: Path, name: str, data: np.ndarray, chunk_rows: int, 
     return chunks
 
 
-def write_arrays(zarr_root: Path, arrays: list[tuple[str, np.ndarray, int]], attributes: dict | None = None,
-                 pool: Executor | None = None) -> None:
-    """Write each (name, data, chunk_rows) as a raw array (array_chunks); the chunk files of all arrays are
-    written on `pool` (threads) when given, else in turn."""
-    jobs = [job for name, data, rows in arrays for job in array_chunks(zarr_root, name, data, rows, attributes)]
-    jobs.sort(key=lambda job: -job[1].nbytes)  # largest first, so the threads finish together
-    if pool is None:
-        for job in jobs:
-            write_chunk(*job)
-    else:
-        list(pool.map(lambda job: write_chunk(*job), jobs))
+def write_array(zarr_root: Path, name: str, data: np.ndarray, chunk_rows: int, attributes: dict | None = None) -> None:
+    """Write `data` as raw array `name` (array_chunks), its chunk files in turn."""
+    for job in array_chunks(zarr_root, name, data, chunk_rows, attributes):
+        write_chunk(*job)
 
 
 class RowArray:

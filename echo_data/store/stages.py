@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from echo_data.store import layout
-from echo_data.store.arrays import RowArray, write_arrays
+from echo_data.store.arrays import RowArray, write_array
 from echo_data.store.errors import StageConflict
 from echo_data.store.metadata import params_hash, read_dataset_json, write_dataset_json
 
@@ -68,7 +68,7 @@ def write_shard_array(shard_path: Path, array_name: str, data: np.ndarray, chunk
     parent, _, leaf = array_name.rpartition("/")
     tmp_name = (parent + "/" if parent else "") + f".tmp-{leaf}-{socket.gethostname()}-{os.getpid()}"
     shutil.rmtree(zroot / tmp_name, ignore_errors=True)
-    write_arrays(zroot, [(tmp_name, data, chunk_rows)], {STAGE_ATTR: record["stage"], HASH_ATTR: record["params_hash"]})
+    write_array(zroot, tmp_name, data, chunk_rows, {STAGE_ATTR: record["stage"], HASH_ATTR: record["params_hash"]})
     final = zroot / array_name
     shutil.rmtree(final, ignore_errors=True)
     os.rename(zroot / tmp_name, final)
