@@ -18,7 +18,7 @@ from echo_model.data import PretrainSamples, StreamBatches, split_episodes
 from echo_model.evaluate_pretrain import batch_to_device, format_report
 from echo_model.pretrain import motion_weights, reconstruction_loss
 from echo_model.train import pretrain
-from test_pretrain_data import make_dataset
+from tests.echo_model.test_pretrain_data import make_dataset
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -15,7 +15,7 @@ from echo_model.checkpoint import ENCODER
 from echo_model.config import TrainConfig, to_dict
 from echo_model.encoder import EventEncoder
 from echo_model.train_policy import train_policy
-from test_policy import SMALL_ENCODER, small_config
+from tests.echo_model.test_policy import SMALL_ENCODER, small_config
 
 
 def _rank(rank: int, world: int, port: int, dataset: str, encoder: str, out: str, dump: str) -> None:

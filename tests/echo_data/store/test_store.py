@@ -16,7 +16,7 @@ from echo_data.store.stages import begin_stage, shard_has_stage, write_shard_arr
 from echo_data.store.synthetic import synthetic_config, synthetic_dataset, synthetic_episode
 from echo_data.store.validate import validate_dataset
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")

@@ -124,14 +124,14 @@ def sensor_digest(env: WristEnv) -> tuple[str, int]:
 _CHILD = textwrap.dedent(f"""
     from echo_data.sim.env import WristEnv
     from echo_data.sim.tasks import make_task
-    from tests.test_sim import sensor_digest
+    from tests.echo_data.sim.test_sim import sensor_digest
     print(*sensor_digest(WristEnv(make_task("plants"), resolution={RES})))
 """)
 
 
 def test_same_seed_gives_identical_bytes_across_processes():
     child = subprocess.Popen([sys.executable, "-c", _CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True, cwd=Path(__file__).resolve().parents[1])
+                             text=True, cwd=Path(__file__).resolve().parents[3])
     here = sensor_digest(env_of("plants"))  # this process, after other seeds ran in the same simulator
     out, err = child.communicate(timeout=120)
     assert child.returncode == 0, err[-2000:]

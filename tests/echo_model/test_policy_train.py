@@ -13,7 +13,7 @@ from echo_model.checkpoint import ENCODER
 from echo_model.config import TrainConfig, to_dict
 from echo_model.encoder import EventEncoder
 from echo_model.train_policy import build_policy, load_policy, train_policy
-from test_policy import SMALL_ENCODER, small_config
+from tests.echo_model.test_policy import SMALL_ENCODER, small_config
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

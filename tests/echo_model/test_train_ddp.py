@@ -14,7 +14,7 @@ import torch.multiprocessing as mp
 from echo_model.config import TrainConfig, pretrain_preset
 from echo_model.pretrain import EchoPretrainModel
 from echo_model.train import pretrain
-from test_pretrain_data import make_dataset
+from tests.echo_model.test_pretrain_data import make_dataset
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,7 @@ from echo_model.policy_data import pose_action
 from echo_model.rollout import (MeanActionPilot, Moment, PlannerPilot, PolicyPilot, event_volume, run_chunks,
                                 run_keysteps, waypoint_from_action)
 from echo_model.train_policy import train_policy
-from test_policy import small_config
+from tests.echo_model.test_policy import small_config
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

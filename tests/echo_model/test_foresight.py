@@ -6,7 +6,7 @@ import torch
 
 from echo_model.foresight import ForesightQueries, foresight_loss, pool_targets
 from echo_model.policy import EchoPolicy
-from test_policy import random_batch, small_config
+from tests.echo_model.test_policy import random_batch, small_config
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
