@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
+from echo_data.sensors.wrist import SensorSetup, WristSensors
 from echo_data.sim.demo import FrameSink, run_demo
 from echo_data.sim.env import SUBSTEP_US, WristEnv
 from echo_data.sim.tasks import TASKS, make_task

@@ -11,7 +11,7 @@
    -4 EV, luminance, the default-preset event step, the adaptive sampling rule per sub-frame; the RGB camera
    model once per control step) on those rendered frames. Prints the sensors' share of the wall time for 2, 5 and
    8 sub-frames per control step, measured, and projected for GPU rendering at --gpu-render-fps.
-3. generate's own recording loop (echo_data.sim.demo.run_demo with echo_data.pipeline.wrist_sensors, which samples
+3. generate's own recording loop (echo_data.sim.demo.run_demo with echo_data.sensors.wrist, which samples
    with the adaptive rule down to every physics substep) on one episode of --task: the sensors' share of its wall
    time, measured, and with its render time rescaled to --gpu-render-fps.
 """
@@ -201,9 +201,9 @@ def generate_share(control_steps: int, gpu_render_fps: float) -> None:
 
 
 def generate_timed(control_steps: int, gpu_render_fps: float, task: str) -> None:
-    """generate's own recording loop (echo_data.pipeline.wrist_sensors + echo_data.sim.demo) on one episode."""
+    """generate's own recording loop (echo_data.sensors.wrist + echo_data.sim.demo) on one episode."""
     try:
-        from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
+        from echo_data.sensors.wrist import SensorSetup, WristSensors
         from echo_data.sim.demo import run_demo
         from echo_data.sim.env import SUBSTEP_US as GENERATE_SUBSTEP_US
         from echo_data.sim.env import WristEnv

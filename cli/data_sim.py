@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Scripted robosuite demos with wrist RGB, events, proprioception and keysteps (a rerun resumes)."""
         from echo_data.pipeline.generate_stage import GenerateConfig, ScaleOut, default_out, generate as run
-        from echo_data.pipeline.wrist_sensors import SensorSetup
+        from echo_data.sensors.wrist import SensorSetup
 
         try:
             config = GenerateConfig(task=task, episodes=episodes, seed=seed, resolution=resolution,

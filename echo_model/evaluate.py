@@ -23,8 +23,8 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from echo_data.pipeline.generate_stage import demo_seed
-from echo_data.pipeline.wrist_sensors import SensorSetup
+from echo_data.sim.demo import demo_seed
+from echo_data.sensors.wrist import SensorSetup
 from echo_data.sensors import AdaptiveSampler, CameraConfig, EventConfig
 from echo_data.sim.demo import DEFAULT_MAX_FRAMES
 from echo_data.sim.env import WristEnv

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from echo_data.events import VOXEL_BINS, voxelize
-from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
+from echo_data.sensors.wrist import SensorSetup, WristSensors
 from echo_data.sim.demo import DEFAULT_MAX_FRAMES
 from echo_data.sim.env import FRAME_US, SUBSTEP_US, SUBSTEPS, WristEnv
 from echo_data.sim.planner import Waypoint, WaypointFollower

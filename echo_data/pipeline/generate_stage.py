@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
-from echo_data.sim.demo import DEFAULT_MAX_FRAMES, Demo, run_demo
+from echo_data.sensors.wrist import SensorSetup, WristSensors
+from echo_data.sim.demo import DEFAULT_MAX_FRAMES, Demo, demo_seed, run_demo
 from echo_data.sim.env import CONTROL_HZ, MAX_RESOLUTION, MIN_RESOLUTION, SUBSTEP_US, WRIST_CAMERA, WristEnv
 from echo_data.sim.tasks import TASKS, make_task
 from echo_data.store import DatasetError, DatasetWriter, Episode
@@ -77,13 +77,6 @@ class GenerateConfig:
 def default_out(task: str, ev: float) -> Path:
     """data/<task>_ev<ev>, e.g. data/umbrella_ev-4."""
     return Path("data") / f"{task}_ev{float(ev):g}"
-
-
-def demo_seed(seed: int, episode: int, attempt: int) -> int:
-    """The simulator seed of attempt `attempt` of episode `episode` (63-bit, stored in episodes.parquet: rerunning
-    `run_demo` with it reproduces the episode)."""
-    words = np.random.SeedSequence([int(seed), int(episode), int(attempt)]).generate_state(2, np.uint32)
-    return int((int(words[0]) << 31) ^ int(words[1]))
 
 
 @dataclass(frozen=True)

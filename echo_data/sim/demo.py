@@ -17,6 +17,13 @@ from echo_data.sim.planner import GRIPPER_OPEN, WaypointFollower
 DEFAULT_MAX_FRAMES = 400  # 20 s at 20 Hz; every scripted plan finishes well within it
 
 
+def demo_seed(seed: int, episode: int, attempt: int) -> int:
+    """The simulator seed of attempt `attempt` of episode `episode` (63-bit, stored in episodes.parquet: rerunning
+    `run_demo` with it reproduces the episode)."""
+    words = np.random.SeedSequence([int(seed), int(episode), int(attempt)]).generate_state(2, np.uint32)
+    return int((int(words[0]) << 31) ^ int(words[1]))
+
+
 class SubframeSink(Protocol):
     """Consumer of wrist renders at nominal light. Times are integer microseconds from the episode start."""
 

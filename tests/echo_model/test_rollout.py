@@ -8,8 +8,8 @@ from typer.testing import CliRunner
 
 from cli.evaluate import app
 from echo_data.events import voxelize
-from echo_data.pipeline.generate_stage import demo_seed
-from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
+from echo_data.sim.demo import demo_seed
+from echo_data.sensors.wrist import SensorSetup, WristSensors
 from echo_data.sim.demo import run_demo
 from echo_data.sim.env import FRAME_US, SUBSTEP_US, WristEnv
 from echo_data.sim.planner import Waypoint

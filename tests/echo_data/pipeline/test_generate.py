@@ -7,11 +7,10 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.data import app
-from echo_data.pipeline.generate_stage import (EpisodeRecorder, GenerateConfig, ScaleOut, default_out, demo_seed,
-                                               generate)
-from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
+from echo_data.pipeline.generate_stage import EpisodeRecorder, GenerateConfig, ScaleOut, default_out, generate
+from echo_data.sensors.wrist import SensorSetup, WristSensors
 from echo_data.sensors import EventConfig
-from echo_data.sim.demo import run_demo
+from echo_data.sim.demo import demo_seed, run_demo
 from echo_data.sim.env import FRAME_US, SUBSTEP_US
 from echo_data.sim.preview import keystep_views
 from echo_data.store import Dataset, DatasetError

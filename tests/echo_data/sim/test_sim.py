@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
+from echo_data.sensors.wrist import SensorSetup, WristSensors
 from echo_data.sim.demo import FrameSink, run_demo
 from echo_data.sim.env import FRAME_US, SUBSTEP_US, WristEnv
 from echo_data.sim.geometry import mat_to_quat, mat_to_rotvec, quat_to_mat, rot_axis, slerp_mat
