@@ -37,10 +37,11 @@ def contact_sheet(ep, scale: int = 2, voxels: bool = False, external: np.ndarray
     """(rows*H*scale, (2 + bins)*W*scale, 3) uint8: one row per keystep, its RGB frame beside the events of its
     segment, with voxels the stored voxel bins of that keystep, and external (K, h, w, 3) views after them."""
     from echo_data.events import voxel_image
+    from echo_data.events.volumes import stored_volumes
 
     H, W = ep.dataset.rgb_size
     He, We = ep.dataset.event_size
-    volumes = ep.voxels() if voxels else None
+    volumes = stored_volumes(ep) if voxels else None
     if voxels and ep.dataset.stage_record("voxelize")["params"].get("window") != "keystep":
         raise DatasetError(ep.dataset.root, "the stored voxels are per frame", "voxelize with --window keystep to view them per keystep")
     rows = []

@@ -30,6 +30,10 @@ class EventArrays:
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
+    def __iter__(self):
+        """`t, x, y, p = events` unpacks the four arrays."""
+        return iter((self.t, self.x, self.y, self.p))
+
     def typed(self) -> "EventArrays":
         """The same events in the format's dtypes."""
         return EventArrays(

@@ -148,18 +148,6 @@ class EpisodeReader:
         return self.shard.array(name)[start: start + count]
 
 
-    def voxels(self) -> np.ndarray:
-        """(R, bins, He, We) float32 stored volumes, R = keysteps or frames as the voxelize stage recorded."""
-        from echo_data.events import stored_volumes
-
-        return stored_volumes(self)
-
-    def volume(self, t0_us: int, t1_us: int, bins: int = 6) -> np.ndarray:
-        """(bins, He, We) float32 volume of [t0_us, t1_us), voxelized on the fly."""
-        from echo_data.events import episode_volume
-
-        return episode_volume(self, t0_us, t1_us, bins)
-
 
 class Dataset:
     """A format v1 dataset directory. Opening it checks dataset.json; shards and arrays are read on demand."""
