@@ -12,8 +12,9 @@ import time
 
 import torch
 
-from echo_model.policy import EchoPolicy, make_attn_mask
-from echo_model.policy_config import ACTION_DIM, policy_config
+from echo_model.policy.model import EchoPolicy, make_attn_mask
+from echo_model.policy.config import ACTION_DIM
+from echo_model.recipes import policy_config
 
 TARGET = 3.0
 

@@ -25,11 +25,14 @@ from torch.utils.data import DataLoader, default_collate
 from echo_data.store import Dataset
 from echo_data.store.stages import begin_stage, write_shard_array
 from echo_data.store.synthetic import synthetic_dataset
-from echo_model.config import TrainConfig, pretrain_preset
-from echo_model.data import PretrainSamples, StreamBatches, split_episodes
-from echo_model.evaluate_pretrain import batch_to_device
-from echo_model.pretrain import EchoPretrainModel
-from echo_model.train import cpu_threads, distributed_from_env
+from echo_model.recipes import recipe
+from echo_model.training.config import TrainConfig
+from echo_data.loader import split_episodes
+from echo_model.pretrain.samples import PretrainSamples
+from echo_model.training.loop import StreamBatches
+from echo_model.training.loop import batch_to_device
+from echo_model.pretrain.model import EchoPretrainModel
+from echo_model.training.device import cpu_threads, distributed_from_env
 
 
 def build_dataset(root: Path, episodes: int, size: int) -> Path:
@@ -55,7 +58,7 @@ def loader_rate(samples: PretrainSamples, batch_size: int, batches: int, workers
 def train_rate(preset: str, batch: dict[str, torch.Tensor], steps: int) -> tuple[float, int]:
     """(training samples/s, parameters) of one preset on an in-memory batch, one warm-up step excluded."""
     torch.manual_seed(0)
-    model = EchoPretrainModel(pretrain_preset(preset))
+    model = EchoPretrainModel(recipe("pretrain", preset).model)
     optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
 
     def step():

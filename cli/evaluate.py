@@ -26,14 +26,16 @@ def pretrain(
     batches: int = typer.Option(20, "--batches", help="at most this many batches"),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda or cuda:N"),
     workers: int = typer.Option(0, "--workers", help="DataLoader worker processes"),
+    data: list[Path] = typer.Option(None, "--data", help="where the run's datasets are now, if they moved (matched "
+                                                        "by fingerprint); repeat for several"),
 ) -> None:
     """Reconstruction error of the pretrained encoder vs the copy baseline and its warp branch, and MDC accuracy."""
-    from echo_model.evaluate_pretrain import evaluate_run, format_report
+    from echo_model.pretrain.heldout import evaluate_run, format_report
 
     if batch_size < 1 or batches < 1:
         raise typer.BadParameter(f"--batch-size and --batches must be >= 1, got {batch_size} and {batches}")
     with user_errors():
-        report = evaluate_run(run, datasets or None, batch_size, batches, device, workers)
+        report = evaluate_run(run, datasets or None, batch_size, batches, device, workers, data or None)
     typer.echo(format_report(report))
 
 

@@ -25,15 +25,17 @@ def register(app: typer.Typer) -> None:
         baselines: bool = typer.Option(True, "--baselines/--no-baselines",
                                        help="add the scripted-planner and mean-action rows"),
         device: str = typer.Option("cpu", "--device", help="cpu, cuda or cuda:N"),
+        data: list[Path] = typer.Option(None, "--data", help="where the runs' datasets are now, if they moved since "
+                                                            "training (matched by fingerprint); repeat for several"),
     ) -> None:
         """Roll out each run on held-out seeds with RGB and events rendered online; success by the task's check."""
-        from echo_model.evaluate import EvalConfig, evaluate
+        from echo_model.policy.closed_loop import EvalConfig, evaluate
 
         with user_errors():
             try:
                 config = EvalConfig(tasks=tuple(task), evs=tuple(ev), episodes=episodes, seed=seed,
                                     max_frames=max_frames, baselines=baselines)
-                summary = evaluate(runs, config, out, device=device)
+                summary = evaluate(runs, config, out, device=device, data=data or None)
             except ValueError as exc:
                 raise typer.BadParameter(str(exc)) from None
         typer.echo(out.read_text())

@@ -1,4 +1,5 @@
-"""`echo-train`: model training commands."""
+"""`echo-train`: model training commands. Flags of the training settings come from TrainConfig (cli/config_flags.py)
+and their defaults from the named recipes (echo_model.recipes)."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -6,11 +7,16 @@ from pathlib import Path
 
 import typer
 
-from cli import train_flags, train_policy
+from cli import train_policy
 from cli.common import user_errors
+from cli.config_flags import config_flags
+from echo_model.training.config import TrainConfig
 
 app = typer.Typer(help="ECHO training: event encoder pretraining and the policy.", no_args_is_help=True,
                   add_completion=False, rich_markup_mode=None)
+
+DEVICE_HELP = "auto, cpu, cuda or cuda:N"
+RESUME_HELP = "continue the run in --out from its last checkpoint"
 
 
 @app.callback()
@@ -19,35 +25,28 @@ def main() -> None:
 
 
 @app.command()
+@config_flags(TrainConfig, "pretrain")
 def pretrain(
     datasets: list[Path] = typer.Argument(..., help="dataset directories with teacher features "
                                                     "(echo-data cache-teacher)"),
     out: Path = typer.Option(..., "--out", help="run directory: checkpoints, metrics.jsonl, held-out report"),
-    preset: str = typer.Option("tiny", "--preset", help="model preset: tiny (CPU) or paper (~60M-parameter encoder)"),
-    steps: int = train_flags.STEPS,
-    batch_size: int = typer.Option(32, "--batch-size", help="global batch, split over DDP ranks (>= 2 per rank)"),
-    lr: float = train_flags.LR,
-    warmup_steps: int = train_flags.WARMUP_STEPS,
-    device: str = train_flags.DEVICE,
-    resume: bool = train_flags.RESUME,
-    workers: int = train_flags.WORKERS,
-    threads: int = train_flags.THREADS,
-    seed: int = typer.Option(0, "--seed", help="seeds the model init and the sample stream"),
-    holdout: float = train_flags.HOLDOUT,
-    checkpoint_every: int = train_flags.CHECKPOINT_EVERY,
-    eval_batches: int = train_flags.EVAL_BATCHES,
-    variant: str = typer.Option("warp+synthesis", "--variant",
-                                help="warp+synthesis (ECHO) or warp (ablation: warp head only, no gate)"),
+    recipe: str = typer.Option("tiny", "--recipe", help="named settings: tiny (CPU) or paper (~60M-parameter "
+                                                        "encoder, GPUs); flags below replace single values"),
+    variant: str = typer.Option(None, "--variant", help="warp+synthesis (ECHO, the recipe's) or warp (ablation: warp "
+                                                        "head only, no gate)"),
+    device: str = typer.Option("auto", "--device", help=DEVICE_HELP),
+    resume: bool = typer.Option(False, "--resume", help=RESUME_HELP),
+    overrides: dict | None = None,
 ) -> None:
     """Pretrain the event encoder: warp + synthesis reconstruction of the teacher's future features, MDC, variance."""
-    from echo_model.config import TrainConfig, pretrain_preset
-    from echo_model.train import distributed_from_env, pretrain as run_pretrain, report_table
+    from echo_model.pretrain.trainer import pretrain as run_pretrain, report_table
+    from echo_model.recipes import recipe as find_recipe
+    from echo_model.training.device import distributed_from_env
 
     try:
-        model_config = replace(pretrain_preset(preset), branches=variant)
-        train_config = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, warmup_steps=warmup_steps, seed=seed,
-                                   workers=workers, threads=threads, holdout=holdout,
-                                   checkpoint_every=checkpoint_every, eval_batches=eval_batches)
+        chosen = find_recipe("pretrain", recipe)
+        model_config = replace(chosen.model, variant=variant) if variant is not None else chosen.model
+        train_config = replace(chosen.train, **overrides)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
     with user_errors():
@@ -59,6 +58,19 @@ def pretrain(
     if distributed_from_env().rank == 0:
         typer.echo(report_table(result))
         typer.echo(result.summary)
+
+
+@app.command()
+def plot(
+    run: Path = typer.Argument(..., help="run directory of echo-train pretrain or policy"),
+    out: Path = typer.Option(Path("curves.png"), "--out", help="PNG file to write"),
+) -> None:
+    """Training curves of a run (every logged loss term and the learning rate against the step) as a PNG."""
+    from echo_model.training.plot import plot_run
+
+    with user_errors():
+        summary = plot_run(run, out)
+    typer.echo(summary)
 
 
 train_policy.register(app)

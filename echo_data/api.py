@@ -28,6 +28,7 @@ from echo_data.store.layout import DATASET_JSON
 from echo_data.store.reader import Dataset, EpisodeReader
 
 TEACHER_ARRAY = "teacher/features"
+STAGE_COMMANDS = {VOXELS_ARRAY: "echo-data voxelize", TEACHER_ARRAY: "echo-data cache-teacher"}
 
 
 class Rows:
@@ -150,14 +151,12 @@ class EchoEpisode:
     def voxels(self) -> Rows:
         """(R, bins, He, We) float32 stored voxel volumes, R = keysteps (or frames with `--window interval`): row k
         is the event segment of keystep k (all zero for keystep 0). DatasetError before `echo-data voxelize`."""
-        array, rows = self._stage_array(VOXELS_ARRAY, "echo-data voxelize")
-        return Rows(array, *rows, decode=stored_to_volume, dtype=np.float32)
+        return self.stage_array(VOXELS_ARRAY, decode=stored_to_volume, dtype=np.float32)
 
     def teacher(self) -> Rows:
         """(K, T, C) float16 DINOv3 teacher features of the keystep frames (T = 16x16 tokens row-major, C = 256 PCA
         dims). DatasetError before `echo-data cache-teacher`."""
-        array, rows = self._stage_array(TEACHER_ARRAY, "echo-data cache-teacher")
-        return Rows(array, *rows)
+        return self.stage_array(TEACHER_ARRAY)
 
     @cached_property
     def voxel_windows(self) -> tuple[dict[tuple[int, int], int], int] | None:
@@ -190,9 +189,13 @@ class EchoEpisode:
         stages = self.reader.dataset.meta["stages"].values()
         return any(name in r["arrays"] for r in stages) and self.reader.shard.has_array(name)
 
-    def _stage_array(self, name: str, command: str):
+    def stage_array(self, name: str, decode: Callable[[np.ndarray], np.ndarray] | None = None,
+                    dtype: np.dtype | None = None) -> Rows:
+        """This episode's rows of the stage array `name` (one per keystep or per frame, as its stage recorded).
+        DatasetError naming the command to run when no stage wrote it."""
         ds = self.reader.dataset
         if not self._has_stage_array(name):
+            command = STAGE_COMMANDS.get(name, "the stage that writes it on")
             raise DatasetError(ds.root / DATASET_JSON, f"no '{name}' array for episode {self.id}",
                                f"run {command} {ds.root}")
         info = self.reader.info
@@ -200,7 +203,7 @@ class EchoEpisode:
             rows = (info["keystep_start"], self.num_keysteps)
         else:
             rows = (info["frame_start"], self.num_frames)
-        return self.reader.shard.array(name), rows
+        return Rows(self.reader.shard.array(name), *rows, decode=decode, dtype=dtype)
 
     def __repr__(self) -> str:
         return (f"EchoEpisode(id={self.id}, task={self.task!r}, ev={self.ev:g}, frames={self.num_frames}, "

@@ -1,0 +1,286 @@
+"""`echo-eval run`: closed-loop success rates of policy runs, shaped like the paper's Table I.
+
+Rows are the runs (each a Table I variant) plus two reference rows: the scripted planner through the same loop (the
+sanity row: what the controller can do on these seeds) and the first run's mean action (the trivial baseline).
+Columns are task x EV (N = 0, D = -4 when those are evaluated), plus the mean over tasks per EV.
+
+Episodes are seeded from `--seed`: episode i uses `demo_seed(seed, i, 0)`, the rule `echo-data generate` uses, so
+seeds are held out from training by choosing another `--seed` than the datasets'; a seed that a run trained on is
+refused. The sensors are set up from the run's training datasets (event preset, camera, sampler) with the
+evaluated EV. Every finished episode is appended to `<out>.jsonl` at once; a rerun skips what is there, and the
+tables (`<out>` Markdown, `<out>.csv`) and the contact sheet (`<out>.png`) are written from it.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from echo_data.api import EchoDataset
+from echo_data.sensors import AdaptiveSampler, CameraConfig, EventConfig
+from echo_data.sensors.wrist import SensorSetup
+from echo_data.sim.demo import DEFAULT_MAX_FRAMES, demo_seed
+from echo_data.sim.env import WristEnv
+from echo_data.sim.tasks import TASKS, make_task
+from echo_data.store import DatasetError
+from echo_data.viz import event_frame, write_png
+from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, MeanActionPilot, PlannerPilot, PolicyPilot, Rollout,
+                                       run_chunks, run_keysteps)
+from echo_model.policy.saved import COMMAND, RUN_KIND, load_policy
+from echo_model.training.run_dir import read_record, resolve_datasets
+
+PLANNER_ROW = "scripted planner"
+MEAN_ROW = "mean action"
+BUDGET_MARGIN = 1.5  # step budget: this many times the task's longest training demo
+EV_NAMES = {0.0: "N", -4.0: "D"}
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """tasks, evs: the columns. episodes per cell, seeded from `seed`. max_frames: step budget when the runs hold
+    no demos of a task (otherwise BUDGET_MARGIN x their longest). baselines: add the planner and mean rows."""
+
+    tasks: tuple[str, ...]
+    evs: tuple[float, ...] = (0.0, -4.0)
+    episodes: int = 25
+    seed: int = 1000
+    max_frames: int = DEFAULT_MAX_FRAMES
+    baselines: bool = True
+
+    def __post_init__(self):
+        unknown = [t for t in self.tasks if t not in TASKS]
+        if not self.tasks or unknown:
+            raise ValueError(f"--task: unknown task(s) {', '.join(unknown) or '(none given)'}; choose from "
+                             f"{', '.join(TASKS)}")
+        if not self.evs:
+            raise ValueError("--ev: give at least one exposure shift, e.g. --ev 0 --ev -4")
+        if self.episodes < 1 or self.max_frames < 2:
+            raise ValueError(f"--episodes must be >= 1 and --max-frames >= 2, got {self.episodes}, {self.max_frames}")
+
+
+@dataclass
+class PolicyRun:
+    """A trained run as the evaluation needs it."""
+
+    path: Path
+    label: str
+    model: object
+    rgb_size: tuple[int, int]
+    datasets: list[EchoDataset]
+
+    @property
+    def training_seeds(self) -> set[int]:
+        return {int(s) for ds in self.datasets for s in ds.episodes.column("seed").to_pylist()}
+
+    def sensor_setup(self, task: str, ev: float) -> SensorSetup:
+        """The sensors of the run's dataset of `task` (else its first dataset), at exposure `ev`; the default event
+        preset for data that records no simulated sensors (synthetic or imported recordings)."""
+        matching = [ds for ds in self.datasets if ds.meta["config"].get("task") == task] or self.datasets
+        sensor = matching[0].meta["config"].get("sensor")
+        if sensor is None:
+            return SensorSetup.from_preset(ev, "default")
+        return SensorSetup(ev=float(ev), event_preset=sensor["event_preset"], event=EventConfig(**sensor["event"]),
+                           camera=CameraConfig(**sensor["camera"]), sampler=AdaptiveSampler(**sensor["sampler"]))
+
+    def step_budget(self, task: str, default: int) -> int:
+        frames = [int(n) for ds in self.datasets if ds.meta["config"].get("task") == task
+                  for n in ds.episodes.column("num_frames").to_pylist()]
+        return math.ceil(BUDGET_MARGIN * max(frames)) if frames else default
+
+
+def open_run(path: Path, device: str, data: list[Path] | None = None) -> PolicyRun:
+    """Load a policy run directory: its checkpoint and its training datasets, where run.json says (relative to the
+    run) or, when they moved, among the directories `data` (matched by fingerprint)."""
+    record = read_record(path, RUN_KIND, COMMAND)
+    model, step = load_policy(path, device)
+    datasets = [EchoDataset(root) for root in resolve_datasets(path, record, data)]
+    label = f"{Path(path).name} ({model.config.variant.name}, step {step})"
+    return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets)
+
+
+def eval_seeds(config: EvalConfig) -> list[int]:
+    return [demo_seed(config.seed, i, 0) for i in range(config.episodes)]
+
+
+def _rollout(run: PolicyRun, kind: str, env: WristEnv, task: str, ev: float, seed: int, budget: int,
+             on_decision) -> Rollout:
+    """One episode of a row: kind "policy" (the run's policy), "planner" or "mean" (the run's mean action)."""
+    cfg = run.model.config
+    setup = run.sensor_setup(task, ev)
+    if kind == "planner":
+        return run_keysteps(env, PlannerPilot(), setup, seed, max_queries=10**6, max_frames=budget,
+                            on_decision=on_decision)
+    if kind == "mean":
+        pilot = MeanActionPilot(run.model.action_mean.cpu().numpy(), cfg.horizon)
+    else:
+        pilot = PolicyPilot(run.model, make_task(task).instruction, run.model.action_mean.device)
+    if cfg.mode == "chunk":
+        return run_chunks(env, pilot, setup, seed, cfg.chunk_event_intervals, max_frames=budget,
+                          on_decision=on_decision)
+    return run_keysteps(env, pilot, setup, seed, max_queries=MAX_KEYSTEP_QUERIES, max_frames=budget,
+                        on_decision=on_decision)
+
+
+@dataclass
+class EvalSummary:
+    out: Path
+    rows: int
+    cells: int
+    episodes: int
+    new: int
+    seconds: float
+
+    def __str__(self) -> str:
+        return (f"evaluated {self.rows} rows x {self.cells} task/EV cells, {self.episodes} episodes ({self.new} new) "
+                f"in {self.seconds:.0f} s -> {self.out}, {self.out.with_suffix('.csv')}")
+
+
+def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str = "cpu",
+             progress: bool = True, data: list[Path] | None = None) -> EvalSummary:
+    """Roll out every row on every task x EV cell (see the module doc) and write the tables and contact sheet.
+    data: where the runs' datasets are now, when they moved since training (matched by fingerprint).
+
+    The progress bar counts control frames against the step budgets of the episodes still to run and moves at
+    every decision, so its time left is an upper bound that tightens as episodes succeed early."""
+    started = time.perf_counter()
+    out = Path(out)
+    if out.suffix.lower() != ".md":
+        raise ValueError(f"--out {out}: name the Markdown table, e.g. results.md (.csv, .jsonl, .png go beside it)")
+    runs = [open_run(p, device, data) for p in run_paths]
+    labels = [r.label for r in runs]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"a run is given twice: {', '.join(str(p) for p in run_paths)}")
+    seeds = eval_seeds(config)
+    for run in runs:
+        overlap = run.training_seeds.intersection(seeds)
+        if overlap:
+            raise DatasetError(run.path, f"{len(overlap)} evaluation seed(s) of --seed {config.seed} were training "
+                                         f"episodes", "pass another --seed")
+    rows = [(r.label, "policy", r) for r in runs]
+    if config.baselines:
+        rows += [(PLANNER_ROW, "planner", runs[0]), (f"{MEAN_ROW} ({runs[0].path.name})", "mean", runs[0])]
+    labels = [label for label, _, _ in rows]
+    log_path = out.with_suffix(".jsonl")
+    done = _read_log(log_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    todo = [(label, kind, run, task, float(ev), i) for task in config.tasks for label, kind, run in rows
+            for ev in config.evs for i in range(config.episodes) if (label, task, float(ev), i) not in done]
+    budgets = [run.step_budget(task, config.max_frames) for _, _, run, task, _, _ in todo]
+    bar = tqdm(total=sum(budgets), desc="echo-eval", unit="frame", disable=not progress or not todo)
+    sheet_key = (rows[0][0], config.tasks[0], float(config.evs[0]), 0)
+    envs: dict[tuple[str, int], WristEnv] = {}
+    try:
+        with open(log_path, "a") as log:
+            for n, ((label, kind, run, task, ev, i), budget) in enumerate(zip(todo, budgets)):
+                resolution = run.rgb_size[0]
+                env = envs.get((task, resolution))
+                if env is None:
+                    env = envs[(task, resolution)] = WristEnv(make_task(task), resolution=resolution)
+                shown = [0]
+
+                def on_decision(frames: int, decisions: int) -> None:
+                    bar.update(frames - shown[0])
+                    shown[0] = frames
+                    bar.set_postfix(episode=f"{n + 1}/{len(todo)}", decision=decisions, row=label[:24], task=task,
+                                    ev=f"{ev:g}")
+
+                on_decision(0, 0)
+                rollout = _rollout(run, kind, env, task, ev, seeds[i], budget, on_decision)
+                line = {"row": label, "task": task, "ev": ev, "episode": i, "seed": rollout.seed,
+                        "success": rollout.success, "frames": rollout.frames, "queries": rollout.queries}
+                log.write(json.dumps(line) + "\n")
+                log.flush()
+                done[(label, task, ev, i)] = line
+                if (label, task, ev, i) == sheet_key:
+                    write_png(rollout_sheet(rollout, f"{label} | {task} EV {ev:g} | seed {rollout.seed}"),
+                              out.with_suffix(".png"))
+                bar.update(budget - shown[0])  # the rest of this episode's budget
+    finally:
+        bar.close()
+        for env in envs.values():
+            env.close()
+    cells = summarize(done, labels, config)
+    out.write_text(markdown_table(cells, labels, config) + "\n")
+    write_csv(cells, out.with_suffix(".csv"))
+    total = len(rows) * len(config.tasks) * len(config.evs) * config.episodes
+    return EvalSummary(out, len(rows), len(config.tasks) * len(config.evs), total, len(todo),
+                       time.perf_counter() - started)
+
+
+def _read_log(path: Path) -> dict[tuple, dict]:
+    """Finished episodes by (row, task, ev, episode); a last line cut short by a crash is ignored."""
+    done = {}
+    if path.is_file():
+        for ln in path.read_text().splitlines():
+            try:
+                r = json.loads(ln)
+                done[(r["row"], r["task"], float(r["ev"]), int(r["episode"]))] = r
+            except (json.JSONDecodeError, KeyError):
+                continue
+    return done
+
+
+def summarize(done: dict[tuple, dict], rows: list[str], config: EvalConfig) -> dict[tuple[str, str, float], tuple[int, int]]:
+    """(row, task, ev) -> (successes, episodes) over the configured episodes."""
+    cells = {}
+    for row in rows:
+        for task in config.tasks:
+            for ev in config.evs:
+                results = [done[(row, task, float(ev), i)]["success"] for i in range(config.episodes)
+                           if (row, task, float(ev), i) in done]
+                cells[(row, task, float(ev))] = (int(sum(results)), len(results))
+    return cells
+
+
+def _ev_name(ev: float) -> str:
+    return EV_NAMES.get(float(ev), f"EV{ev:g}")
+
+
+def markdown_table(cells: dict, rows: list[str], config: EvalConfig) -> str:
+    """Rows = runs, columns = task x EV success rate (%), then the mean over tasks per EV."""
+    evs = [float(e) for e in config.evs]
+    head = [f"{t} {_ev_name(e)}" for t in config.tasks for e in evs] + [f"SR {_ev_name(e)}" for e in evs]
+    lines = [f"Success rate (%) over {config.episodes} episodes per cell (seeds from --seed {config.seed}); "
+             f"N = EV 0, D = EV -4.", "", "| row | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    for row in rows:
+        rates = {(t, e): _rate(*cells[(row, t, e)]) for t in config.tasks for e in evs}
+        means = [np.mean([rates[(t, e)] for t in config.tasks]) for e in evs]
+        values = [f"{rates[(t, e)]:.0f}" for t in config.tasks for e in evs] + [f"{m:.1f}" for m in means]
+        lines.append(f"| {row} | " + " | ".join(values) + " |")
+    return "\n".join(lines)
+
+
+def _rate(successes: int, episodes: int) -> float:
+    return 100.0 * successes / episodes if episodes else float("nan")
+
+
+def write_csv(cells: dict, path: Path) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["row", "task", "ev", "successes", "episodes", "success_rate"])
+        for (row, task, ev), (s, n) in cells.items():
+            w.writerow([row, task, ev, s, n, f"{_rate(s, n):.1f}"])
+
+
+def rollout_sheet(rollout: Rollout, title: str, scale: int = 3) -> np.ndarray:
+    """(rows * H * scale, 2 * W * scale, 3) uint8: per decision, its RGB frame beside the events of its window."""
+    rows = []
+    for i, m in enumerate(rollout.moments):
+        h, w = m.rgb.shape[:2]
+        rgb = cv2.resize(m.rgb, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
+        ev = cv2.resize(event_frame(m.events, h, w), (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
+        row = np.concatenate([rgb, ev], axis=1)
+        cv2.putText(row, f"k{i} f{m.frame} {len(m.events)} ev", (3, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    (255, 255, 0), 1, cv2.LINE_AA)
+        rows.append(row)
+    header = np.full((20, rows[0].shape[1], 3), 255, np.uint8)
+    cv2.putText(header, f"{title} | {'success' if rollout.success else 'failure'}", (3, 14),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.concatenate([header] + rows, axis=0)

@@ -1,0 +1,236 @@
+"""Closed-loop rollouts in robosuite with the wrist sensors rendering online, exactly as `echo-data generate` does.
+
+Keystep mode: at every keystep the pilot sees the current wrist RGB frame, the events of the segment since the
+previous keystep (6-bin volume), the proprioceptive state and the eef trajectory so far, and names the next
+keystep target; the scripted planner's straight-line follower (echo_data.sim.planner) drives the arm there at the
+planner's default speed and tolerances, the gripper held at the target's command (10 settle steps when it
+changes, as the planner's gripper keysteps). The task's success check runs at every keystep; an episode ends on
+success, when the pilot has nothing more to do, after `max_queries` keysteps (25) or after `max_frames` control
+steps (the task's step budget).
+
+Chunk mode: every H control steps the pilot sees the last 16 RGB intervals of events and returns H absolute pose
+targets, one per control step.
+
+Pilots: `PolicyPilot` (a trained policy), `PlannerPilot` (the task's scripted waypoints through the same loop: the
+sanity row) and `MeanActionPilot` (the training set's mean action every time: the trivial baseline).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from echo_data.events.voxelize import VOXEL_BINS, voxelize
+from echo_data.sensors.wrist import SensorSetup, WristSensors
+from echo_data.sim.demo import DEFAULT_MAX_FRAMES
+from echo_data.sim.env import FRAME_US, SUBSTEP_US, SUBSTEPS, WristEnv
+from echo_data.sim.planner import Waypoint, WaypointFollower
+from echo_data.store.episode import EventArrays
+from echo_model.policy.conventions import action_target, observation, state_vector
+from echo_model.policy.model import EchoPolicy
+
+DecisionHook = Callable[[int, int], None]
+GRIPPER_SETTLE_STEPS = 10  # the planner's dwell for a gripper keystep
+MAX_KEYSTEP_QUERIES = 25  # keystep decisions per episode, the budget of PerAct-style keyframe evaluations
+
+
+@dataclass
+class Moment:
+    """What the pilot sees at a decision: the frame index, its RGB frame (H, W, 3) uint8, the events of the
+    observation window [t0_us, t1_us), the proprioception in the base frame (eef_pos, eef_quat, gripper) and the
+    eef positions of every frame so far (T, 3)."""
+
+    frame: int
+    rgb: np.ndarray
+    events: EventArrays
+    window_us: tuple[int, int]
+    proprio: dict[str, np.ndarray]
+    positions: np.ndarray
+
+
+@dataclass
+class Rollout:
+    """One closed-loop episode: success, control steps run, decisions taken, and for the contact sheet the RGB
+    frame and window events at every decision."""
+
+    seed: int
+    success: bool
+    frames: int
+    queries: int
+    moments: list[Moment] = field(default_factory=list)
+
+
+class OnlineEpisode:
+    """The environment and its wrist sensors for one episode: control steps render sub-frames into the sensors
+    exactly as `run_demo` does, and record the eef position of every frame."""
+
+    def __init__(self, env: WristEnv, setup: SensorSetup, seed: int):
+        self.env = env
+        env.reset_episode(seed)
+        self.sensors = WristSensors(setup, env.resolution, SUBSTEP_US, seed)
+        self.sensors.sample(env.render_wrist(), 0, True)
+        self.frame = 0
+        self.positions = [env.proprio()["eef_pos"]]
+
+    def step(self, action: np.ndarray) -> None:
+        """Apply one 20 Hz OSC action (7,) and render its sub-frames."""
+        t_frame = self.frame * FRAME_US
+
+        def on_substep(i: int) -> None:
+            t = t_frame + i * SUBSTEP_US
+            is_frame = i == SUBSTEPS
+            if is_frame or self.sensors.wants(t):
+                self.sensors.sample(self.env.render_wrist(), t, is_frame)
+
+        self.env.control_step(action, on_substep)
+        self.frame += 1
+        self.positions.append(self.env.proprio()["eef_pos"])
+
+    def moment(self, t0_us: int) -> Moment:
+        """The observation now, with the events of [t0_us, now)."""
+        t1 = self.frame * FRAME_US
+        events = self.sensors.events
+        i0, i1 = np.searchsorted(events.t, [t0_us, t1], side="left")
+        window = EventArrays(*(getattr(events, k)[i0:i1] for k in "txyp"))
+        return Moment(self.frame, self.sensors.frames[-1], window, (int(t0_us), int(t1)), self.env.proprio(),
+                      np.asarray(self.positions))
+
+
+def event_volume(moment: Moment, height: int, width: int) -> np.ndarray:
+    """(6, H, W) float32 volume of the moment's window; all zero for an empty window (keystep 0)."""
+    t0, t1 = moment.window_us
+    if t1 <= t0:
+        return np.zeros((VOXEL_BINS, height, width), np.float32)
+    e = moment.events
+    return voxelize(e.t, e.x, e.y, e.p, t0, t1, VOXEL_BINS, height, width)
+
+
+# ----------------------------------------------------------------------------------------------- pilots
+
+
+class PolicyPilot:
+    """A trained policy: each decision is one `sample_actions` call (10 Euler steps, prefix cached); the flow
+    noise is drawn from a generator seeded by the episode seed."""
+
+    def __init__(self, model: EchoPolicy, instruction: str, device: torch.device | str = "cpu"):
+        self.model, self.instruction, self.device = model.eval(), instruction, torch.device(device)
+        self.config = model.config
+        self._generator = torch.Generator()
+
+    def begin(self, env: WristEnv, seed: int) -> None:
+        self._generator.manual_seed(int(seed) % 2**63)
+
+    def actions(self, moment: Moment) -> np.ndarray:
+        """(H, 10) actions in physical units (policy_data conventions) for this moment."""
+        p = moment.proprio
+        height, width = moment.rgb.shape[:2]
+        volume = event_volume(moment, height, width) if self.config.variant.events else None
+        obs = observation(self.config, moment.rgb, self.instruction, state_vector(p["eef_pos"], p["eef_quat"],
+                                                                                   p["gripper"]),
+                          moment.positions, volume)
+        batch = {k: torch.from_numpy(np.asarray(v))[None].to(self.device) for k, v in obs.items()}
+        noise = torch.randn(1, self.config.horizon, 10, generator=self._generator).to(self.device)
+        return self.model.sample_actions(batch, noise=noise)[0].cpu().double().numpy()
+
+    def next_waypoint(self, moment: Moment, env: WristEnv, previous: Waypoint | None) -> Waypoint | None:
+        return waypoint_from_action(self.actions(moment)[0], moment, env, previous)
+
+
+class MeanActionPilot:
+    """The trivial baseline: the training set's mean action (the policy's normalisation mean) at every decision."""
+
+    def __init__(self, mean_action: np.ndarray, horizon: int = 1):
+        self.mean = np.asarray(mean_action, np.float64)
+        self.horizon = horizon
+
+    def begin(self, env: WristEnv, seed: int) -> None:
+        pass
+
+    def actions(self, moment: Moment) -> np.ndarray:
+        return np.tile(self.mean, (self.horizon, 1))
+
+    def next_waypoint(self, moment: Moment, env: WristEnv, previous: Waypoint | None) -> Waypoint | None:
+        return waypoint_from_action(self.mean, moment, env, previous)
+
+
+class PlannerPilot:
+    """The task's scripted plan, one waypoint per decision (computed once the scene settled, as in run_demo)."""
+
+    def begin(self, env: WristEnv, seed: int) -> None:
+        self._plan = list(env.task.plan(env))
+
+    def next_waypoint(self, moment: Moment, env: WristEnv, previous: Waypoint | None) -> Waypoint | None:
+        return self._plan.pop(0) if self._plan else None
+
+
+def waypoint_from_action(action: np.ndarray, moment: Moment, env: WristEnv, previous: Waypoint | None) -> Waypoint:
+    """A keystep action (10,) taken at `moment` as a world-frame waypoint for the follower."""
+    target = action_target(action, moment.proprio["eef_pos"])
+    base_pos, base_rot = env.base_pose
+    gripper_before = previous.gripper if previous is not None else -1.0
+    dwell = GRIPPER_SETTLE_STEPS if target.gripper != gripper_before else 0
+    return Waypoint("policy", base_pos + base_rot @ target.pos, base_rot @ target.rot, target.gripper, dwell=dwell)
+
+
+# ----------------------------------------------------------------------------------------------- loops
+
+
+def run_keysteps(env: WristEnv, pilot, setup: SensorSetup, seed: int, max_queries: int,
+                 max_frames: int = DEFAULT_MAX_FRAMES, on_decision: DecisionHook | None = None) -> Rollout:
+    """One keystep-mode episode (see the module doc). The follower starts each segment from the previous target,
+    as the planner's follower does, so the planner pilot reproduces `run_demo` frame for frame.
+    on_decision(frames run, decisions taken) runs after each decision has been driven (progress reporting)."""
+    episode = OnlineEpisode(env, setup, seed)
+    pilot.begin(env, seed)
+    start = env.eef_world
+    rollout = Rollout(seed=int(seed), success=False, frames=0, queries=0)
+    previous, t_keystep = None, 0
+    while True:
+        moment = episode.moment(t_keystep)
+        rollout.moments.append(moment)
+        rollout.success = bool(env.task.success(env))
+        if rollout.success or rollout.queries >= max_queries or episode.frame + 1 >= max_frames:
+            break
+        waypoint = pilot.next_waypoint(moment, env, previous)
+        rollout.queries += 1
+        if waypoint is None:
+            break
+        follower = WaypointFollower(*((previous.pos, previous.rot) if previous is not None else start), [waypoint],
+                                    dt=FRAME_US / 1e6)
+        while not follower.done and episode.frame + 1 < max_frames:
+            episode.step(env.pose_action(*follower.reference()))
+            follower.update(*env.eef_world)
+        previous, t_keystep = waypoint, moment.window_us[1]
+        if on_decision is not None:
+            on_decision(episode.frame, rollout.queries)
+    rollout.frames = episode.frame
+    return rollout
+
+
+def run_chunks(env: WristEnv, pilot, setup: SensorSetup, seed: int, window_intervals: int,
+               max_frames: int = DEFAULT_MAX_FRAMES, on_decision: DecisionHook | None = None) -> Rollout:
+    """One chunk-mode episode: every H steps the pilot's H pose targets (relative to the eef position at the
+    decision) are applied one per control step; success is checked at every decision. on_decision as in
+    run_keysteps."""
+    episode = OnlineEpisode(env, setup, seed)
+    pilot.begin(env, seed)
+    rollout = Rollout(seed=int(seed), success=False, frames=0, queries=0)
+    base_pos, base_rot = env.base_pose
+    while True:
+        moment = episode.moment(max(episode.frame - window_intervals, 0) * FRAME_US)
+        rollout.moments.append(moment)
+        rollout.success = bool(env.task.success(env))
+        if rollout.success or episode.frame + 1 >= max_frames:
+            break
+        rollout.queries += 1
+        for action in pilot.actions(moment):
+            if episode.frame + 1 >= max_frames:
+                break
+            target = action_target(action, moment.proprio["eef_pos"])
+            episode.step(env.pose_action(base_pos + base_rot @ target.pos, base_rot @ target.rot, target.gripper))
+        if on_decision is not None:
+            on_decision(episode.frame, rollout.queries)
+    rollout.frames = episode.frame
+    return rollout

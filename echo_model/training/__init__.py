@@ -1,0 +1,1 @@
+"""The training engine both models use: config, device / DDP, run directory, checkpoints, metrics, the loop."""

@@ -1,0 +1,174 @@
+"""Closed-loop rollouts: the online sensors match `echo-data generate`, pilots, budgets, `echo-eval run`."""
+import json
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from cli.evaluate import app
+from echo_data.events import voxelize
+from echo_data.sim.demo import demo_seed
+from echo_data.sensors.wrist import SensorSetup, WristSensors
+from echo_data.sim.demo import run_demo
+from echo_data.sim.env import FRAME_US, SUBSTEP_US, WristEnv
+from echo_data.sim.planner import Waypoint
+from echo_data.sim.tasks import make_task
+from echo_data.store import DatasetError, DatasetWriter, EventArrays
+from echo_data.store.synthetic import synthetic_episode
+from echo_model.training.config import TrainConfig
+from echo_model.policy.closed_loop import EvalConfig, eval_seeds, evaluate, markdown_table, summarize
+from echo_model.policy.model import EchoPolicy
+from echo_model.policy.conventions import pose_action
+from echo_model.policy.rollout import (MeanActionPilot, Moment, PlannerPilot, PolicyPilot, event_volume, run_chunks, run_keysteps, waypoint_from_action)
+from echo_model.policy.trainer import train_policy
+from tests.echo_model.policy.test_model import small_config
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+RES = 32
+SEED = 7
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = WristEnv(make_task("laptop"), resolution=RES)
+    yield e
+    e.close()
+
+
+def test_planner_through_the_loop_reproduces_generate(env):
+    setup = SensorSetup.from_preset(-4.0, "default")
+    sink = WristSensors(setup, RES, SUBSTEP_US, SEED)
+    demo = run_demo(env, SEED, sink, max_frames=36)
+    rollout = run_keysteps(env, PlannerPilot(), setup, SEED, max_queries=100, max_frames=36)
+    keystep_frames = [m.frame for m in rollout.moments]
+    assert keystep_frames[: len(demo.keystep_frame)] == demo.keystep_frame.tolist() and len(demo.keystep_frame) >= 3
+    events = sink.events
+    for k, m in enumerate(rollout.moments[: len(demo.keystep_frame)]):
+        assert np.array_equal(m.rgb, sink.frames[m.frame])  # same camera noise, same exposure
+        t0 = int(demo.t_us[demo.keystep_frame[k - 1]]) if k else 0
+        assert m.window_us == (t0, int(demo.t_us[m.frame]))
+        inside = (events.t >= m.window_us[0]) & (events.t < m.window_us[1])
+        assert np.array_equal(m.events.t, events.t[inside]) and np.array_equal(m.events.x, events.x[inside])
+        assert np.array_equal(m.events.p, events.p[inside])
+    assert len(rollout.moments[2].events) > 0
+    assert rollout.frames == 35 and not rollout.success  # the step budget stops it before the lid is shut
+
+
+class Recording:
+    """Wraps an pilot and keeps the moments it was shown."""
+
+    def __init__(self, pilot):
+        self.pilot, self.seen = pilot, []
+
+    def begin(self, env, seed):
+        self.pilot.begin(env, seed)
+
+    def next_waypoint(self, moment, env, previous):
+        self.seen.append(moment)
+        return self.pilot.next_waypoint(moment, env, previous)
+
+    def actions(self, moment):
+        self.seen.append(moment)
+        return self.pilot.actions(moment)
+
+
+def test_policy_pilot_keystep_and_chunk_loops(env):
+    torch.manual_seed(0)
+    setup = SensorSetup.from_preset(0.0, "ideal")
+    model = EchoPolicy(small_config("full"))
+    pilot = Recording(PolicyPilot(model, env.task.instruction))
+    rollout = run_keysteps(env, pilot, setup, SEED, max_queries=3, max_frames=30)
+    assert rollout.queries == len(pilot.seen) <= 3 and rollout.frames <= 29 and len(rollout.moments) >= 2
+    windows = [m.window_us for m in rollout.moments]
+    assert windows[0] == (0, 0) and all(a[1] == b[0] for a, b in zip(windows, windows[1:]))  # segments chain
+    assert all(m.window_us[1] == m.frame * FRAME_US for m in rollout.moments)
+    assert not event_volume(rollout.moments[0], RES, RES).any()
+    m = rollout.moments[1]
+    np.testing.assert_array_equal(event_volume(m, RES, RES),
+                                  voxelize(m.events.t, m.events.x, m.events.y, m.events.p, *m.window_us, 6, RES, RES))
+    first = PolicyPilot(model, env.task.instruction)
+    first.begin(env, SEED)
+    again = PolicyPilot(model, env.task.instruction)
+    again.begin(env, SEED)
+    assert np.array_equal(first.actions(rollout.moments[1]), again.actions(rollout.moments[1]))  # seeded noise
+
+    chunk_model = EchoPolicy(small_config("full", "chunk", horizon=4))
+    chunk_pilot = Recording(PolicyPilot(chunk_model, env.task.instruction))
+    chunked = run_chunks(env, chunk_pilot, setup, SEED, window_intervals=4, max_frames=11)
+    assert chunked.frames == 10 and chunked.queries == 3  # 4 + 4 + 2 control steps
+    assert [m.frame for m in chunk_pilot.seen] == [0, 4, 8]
+    assert [m.window_us for m in chunk_pilot.seen] == [(0, 0), (0, 4 * FRAME_US), (4 * FRAME_US, 8 * FRAME_US)]
+
+
+def test_actions_become_world_waypoints(env):
+    env.reset_episode(SEED)
+    proprio = env.proprio()
+    moment = Moment(0, np.zeros((RES, RES, 3), np.uint8), EventArrays.empty(), (0, 0), proprio, proprio["eef_pos"][None])
+    target_base = proprio["eef_pos"] + np.array([0.05, -0.02, -0.1])
+    action = pose_action(proprio["eef_pos"], target_base, np.array([1.0, 0.0, 0.0, 0.0]), 1.0)
+    w = waypoint_from_action(action, moment, env, None)
+    base_pos, base_rot = env.base_pose
+    np.testing.assert_allclose(w.pos, base_pos + base_rot @ target_base, atol=1e-6)
+    np.testing.assert_allclose(env.to_base(w.pos, w.rot)[1], np.diag([1.0, -1.0, -1.0]), atol=1e-6)
+    assert w.gripper == 1.0 and w.dwell == 10  # closing from open: the fingers get settle steps
+    closed = Waypoint("policy", w.pos, w.rot, 1.0)
+    assert waypoint_from_action(action, moment, env, closed).dwell == 0
+    mean = MeanActionPilot(action, horizon=4)
+    assert mean.actions(moment).shape == (4, 10)
+
+
+TRAINING_SEED = 77
+
+
+@pytest.fixture(scope="module")
+def policy_run(tmp_path_factory):
+    """A tiny run trained on synthetic episodes that carry the seeds `generate --seed 77` would give them."""
+    root = tmp_path_factory.mktemp("evalrun")
+    writer = DatasetWriter(root / "ds", {"source": "synthetic"}, rgb_size=(RES, RES), event_size=(RES, RES))
+    for e in range(3):
+        ep = synthetic_episode(e, 1, num_frames=12, height=RES, width=RES, num_keysteps=4)
+        ep.seed = demo_seed(TRAINING_SEED, e, 0)
+        writer.write_shard([ep])
+    writer.finish()
+    data = root / "ds"
+    train = TrainConfig(steps=2, batch_size=2, workers=0, threads=1, warmup_steps=1, holdout=0.0)
+    train_policy([data], root / "run", small_config("no-pretrained-encoder"), train, device="cpu", progress=False)
+    return root / "run"
+
+
+def test_echo_eval_writes_tables_sheet_and_resumes(policy_run, tmp_path):
+    out = tmp_path / "results.md"
+    config = EvalConfig(tasks=("laptop",), evs=(0.0, -4.0), episodes=1, seed=1000, max_frames=4)
+    summary = evaluate([policy_run], config, out, progress=False)
+    assert summary.rows == 3 and summary.new == 6 and summary.cells == 2
+    lines = [json.loads(ln) for ln in out.with_suffix(".jsonl").read_text().splitlines()]
+    assert len(lines) == 6 and {ln["ev"] for ln in lines} == {0.0, -4.0}
+    assert all(ln["frames"] <= 3 and ln["seed"] == eval_seeds(config)[0] for ln in lines)
+    table = out.read_text()
+    assert "| laptop N | laptop D | SR N | SR D |" in table and "scripted planner" in table and "mean action" in table
+    assert out.with_suffix(".png").is_file() and out.with_suffix(".csv").read_text().count("\n") == 7
+    again = evaluate([policy_run], config, out, progress=False)
+    assert again.new == 0 and out.with_suffix(".jsonl").read_text().count("\n") == 6
+    with pytest.raises(DatasetError, match="training episodes"):
+        evaluate([policy_run], EvalConfig(tasks=("laptop",), episodes=1, seed=TRAINING_SEED), tmp_path / "x.md",
+                 progress=False)
+    runner = CliRunner()
+    bad = runner.invoke(app, ["run", str(policy_run), "--task", "nope", "--out", str(tmp_path / "y.md")])
+    assert bad.exit_code == 2 and "unknown task" in bad.output
+    missing = runner.invoke(app, ["run", str(tmp_path / "none"), "--task", "laptop", "--out", str(tmp_path / "z.md")])
+    assert missing.exit_code == 1 and missing.output.startswith("error:") and "Traceback" not in missing.output
+
+
+def test_table_means_and_rates():
+    config = EvalConfig(tasks=("laptop", "fridge"), evs=(0.0, -4.0), episodes=2)
+    done = {}
+    for task, ev, wins in (("laptop", 0.0, [1, 1]), ("laptop", -4.0, [1, 0]), ("fridge", 0.0, [0, 0]),
+                           ("fridge", -4.0, [1, 1])):
+        for i, w in enumerate(wins):
+            done[("a", task, ev, i)] = {"success": bool(w)}
+    cells = summarize(done, ["a"], config)
+    assert cells[("a", "laptop", -4.0)] == (1, 2)
+    row = markdown_table(cells, ["a"], config).splitlines()[-1]
+    assert row == "| a | 100 | 50 | 0 | 100 | 50.0 | 75.0 |"
