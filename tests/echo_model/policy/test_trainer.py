@@ -111,3 +111,25 @@ def test_cli_trains_and_reports_user_errors(tmp_path):
     again = runner.invoke(app, ["policy", str(root), "--out", str(tmp_path / "run"), "--variant", "rgb"])
     assert again.exit_code == 1 and again.output.startswith("error:") and "--resume" in again.output
     assert "Traceback" not in again.output
+
+
+def test_a_run_finds_its_moved_datasets_by_fingerprint(tmp_path):
+    from cli.evaluate import app as eval_app
+    from echo_model.policy.closed_loop import open_run
+
+    root = synthetic_dataset(tmp_path / "data" / "ds", num_episodes=2, seed=6, num_frames=12, height=32, width=32,
+                             num_keysteps=3)
+    run = tmp_path / "runs" / "rgb"
+    train_policy([root], run, small_config("rgb"), TrainConfig(**{**to_dict(TRAIN), "steps": 1, "holdout": 0.0}),
+                 device="cpu", progress=False)
+    record = json.loads((run / "run.json").read_text())
+    assert record["datasets"][0]["path"] == "../../data/ds" and len(record["datasets"][0]["fingerprint"]) == 16
+    assert open_run(run, "cpu").datasets[0].root == run / "../../data/ds"
+    moved = tmp_path / "moved"
+    root.rename(moved)
+    with pytest.raises(DatasetError, match="--data"):
+        open_run(run, "cpu")
+    assert open_run(run, "cpu", data=[moved]).datasets[0].root == moved
+    result = CliRunner().invoke(eval_app, ["run", str(run), "--task", "laptop", "--episodes", "1",
+                                           "--out", str(tmp_path / "t.md")])
+    assert result.exit_code == 1 and result.output.startswith("error:") and "--data DIR" in result.output
