@@ -15,7 +15,7 @@ Item i (dataset d, episode e, frame f at time t = t_us[f]):
     <key>_is_pad  (n,) bool          True where t + delta lies outside the episode (the nearest frame is repeated)
     events     {"t", "x", "y", "p"}  the events of the item's window: int64 us, int16, int16, int8; ragged
     event_window_us (2,) int64       [t0, t1) of that window
-    dataset, episode, frame (,) int64; t_us (,) int64
+    dataset, episode, frame, t_us    ints (dataset index, episode id, frame index, frame time in us)
 
 As in LeRobot, a key missing from delta_timestamps is the frame itself, without the time axis. `collate` stacks
 everything but the events, which it packs: batch["events"]["t"] is the concatenation of the items' events and
@@ -177,8 +177,9 @@ class EventWindow:
 
 
 def nearest_frames(t_us: np.ndarray, times_us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(indices, is_pad): the frame nearest each time, and whether the time lies outside [t_us[0], t_us[-1]]."""
-    i = np.clip(np.searchsorted(t_us, times_us), 1, len(t_us) - 1) if len(t_us) > 1 else np.zeros(len(times_us), int)
+    """(indices, is_pad) shaped like times_us: the frame nearest each time, and whether the time lies outside
+    [t_us[0], t_us[-1]]."""
+    i = np.clip(np.searchsorted(t_us, times_us), 1, len(t_us) - 1) if len(t_us) > 1 else np.zeros(times_us.shape, int)
     if len(t_us) > 1:
         i = np.where(np.abs(times_us - t_us[i - 1]) <= np.abs(t_us[i] - times_us), i - 1, i)
     return i.astype(np.int64), (times_us < t_us[0]) | (times_us > t_us[-1])
@@ -187,7 +188,7 @@ def nearest_frames(t_us: np.ndarray, times_us: np.ndarray) -> tuple[np.ndarray, 
 def _list_column(table, name: str) -> np.ndarray:
     """(rows, width) float32 of a list column with one width."""
     column = table.column(name).combine_chunks()
-    return np.asarray(column.flatten(), np.float32).reshape(len(column), -1)
+    return np.array(column.flatten(), np.float32).reshape(len(column), -1)
 
 
 class FrameSamples(TorchDataset):
@@ -210,12 +211,16 @@ class FrameSamples(TorchDataset):
             for e in ids:
                 ep = self.cache.episode(d, e)
                 s = ep.steps
+                t = ep.t_us.astype(np.int64)
                 self._tables[(d, e)] = {
-                    "t_us": ep.t_us.astype(np.int64),
+                    "t_us": t,
                     "keystep_frames": ep.keysteps.column("frame").to_numpy().astype(np.int64),
                     "state": np.concatenate([_list_column(s, "eef_pos"), _list_column(s, "eef_quat"),
                                              s.column("gripper").to_numpy().astype(np.float32)[:, None]], axis=1),
                     "action": _list_column(s, "action"),
+                    # per key: (F, n) nearest frame of every frame + delta, and whether it falls outside the episode
+                    **{f"{key}_frames": nearest_frames(t, t[:, None] + np.round(np.asarray(deltas) * 1e6).astype(
+                        np.int64)[None]) for key, deltas in self.delta_timestamps.items()},
                 }
                 index.extend((d, e, f) for f in range(ep.num_frames))
         self.index = np.asarray(index, np.int64).reshape(-1, 3)  # (n, 3): dataset, episode id, frame
@@ -227,16 +232,15 @@ class FrameSamples(TorchDataset):
         d, e, f = (int(v) for v in self.index[i])
         tables, ep = self._tables[(d, e)], self.cache.episode(d, e)
         t = tables["t_us"]
-        item: dict = {"dataset": torch.tensor(d), "episode": torch.tensor(e), "frame": torch.tensor(f),
-                      "t_us": torch.tensor(int(t[f]))}
+        item: dict = {"dataset": d, "episode": e, "frame": f, "t_us": int(t[f])}
         for key in DELTA_KEYS:
-            deltas = self.delta_timestamps.get(key)
-            frames, pad = (np.array([f]), None) if deltas is None else nearest_frames(
-                t, t[f] + np.round(np.asarray(deltas) * 1e6).astype(np.int64))
-            value = ep.rgb[frames] if key == "rgb" else tables[key][frames]
-            item[key] = torch.from_numpy(np.ascontiguousarray(value if deltas is not None else value[0]))
-            if pad is not None:
+            if key in self.delta_timestamps:
+                frames, pad = (a[f] for a in tables[f"{key}_frames"])
                 item[f"{key}_is_pad"] = torch.from_numpy(pad)
+            else:
+                frames = f
+            value = ep.rgb[frames] if key == "rgb" else tables[key][frames]
+            item[key] = torch.from_numpy(np.ascontiguousarray(value))
         if self.events is not None:
             t0, t1 = self.events.window(t, tables["keystep_frames"], f)
             ev = ep.events(t0, t1)
