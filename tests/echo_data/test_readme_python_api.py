@@ -4,7 +4,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import pytest
 
 from echo_data.pipeline.voxelize_stage import voxelize_dataset
 from echo_data.store.synthetic import synthetic_dataset
