@@ -15,12 +15,11 @@ from echo_model.recipes import recipe
 from echo_model.training.config import TrainConfig
 from echo_model.pretrain.model import EchoPretrainModel
 from echo_model.pretrain.trainer import pretrain
-from tests.dataset_factories import make_dataset
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory) -> Path:
-    return make_dataset(tmp_path_factory.mktemp("ddp") / "ds", num_episodes=3)
+def dataset(dataset_factory) -> Path:
+    return dataset_factory(num_episodes=3)
 
 
 def weights(model: torch.nn.Module) -> dict[str, torch.Tensor]:

@@ -20,8 +20,8 @@ from echo_model.training.loop import StreamBatches
 from tests.dataset_factories import TEACHER_ARRAY, make_dataset
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory) -> Path:
-    return make_dataset(tmp_path_factory.mktemp("pretrain-data") / "ds")
+def dataset(dataset_factory) -> Path:
+    return dataset_factory()
 
 
 def all_of(root: Path) -> EpisodeSelection:

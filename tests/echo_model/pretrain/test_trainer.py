@@ -23,15 +23,14 @@ from echo_model.pretrain.heldout import format_report
 from echo_model.training.loop import batch_to_device
 from echo_model.pretrain.model import motion_weights, reconstruction_loss
 from echo_model.pretrain.trainer import pretrain
-from tests.dataset_factories import make_dataset
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory) -> Path:
-    return make_dataset(tmp_path_factory.mktemp("train") / "ds", num_episodes=5)
+def dataset(dataset_factory) -> Path:
+    return dataset_factory(num_episodes=5)
 
 
 def config(**kw) -> TrainConfig:
