@@ -20,10 +20,12 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="run directory: checkpoint, metrics.jsonl, held-out report"),
         encoder: Path = typer.Option(None, "--encoder", help="run directory of echo-train pretrain (needed by every "
                                                              "variant with a pretrained encoder)"),
-        variant: str = typer.Option("full", "--variant", help=f"Table I row: {', '.join(VARIANTS)}"),
-        mode: str = typer.Option(MODES[0], "--mode", help="keystep (H=1, next keystep pose) or chunk (H=16)"),
-        dense_keysteps: bool = typer.Option(False, "--dense-keysteps", help="keystep mode: every frame is a sample "
-                                            "aimed at the next keystep (ours; the paper samples keystep frames only)"),
+        variant: str = typer.Option(None, "--variant", help=f"Table I row, default the recipe's: {', '.join(VARIANTS)}"),
+        mode: str = typer.Option(None, "--mode", help=f"{' or '.join(MODES)}, default the recipe's (keystep: H=1, "
+                                                      f"the next keystep pose; chunk: H=16)"),
+        dense_keysteps: bool = typer.Option(None, "--dense-keysteps/--sparse-keysteps", help="keystep mode: every "
+                                            "frame is a sample aimed at the next keystep (ours; the paper samples "
+                                            "keystep frames only); default the recipe's"),
         recipe: str = typer.Option("tiny", "--recipe", help="named settings: tiny (CPU) or base (GPU); flags below "
                                                             "replace single values"),
         device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N"),

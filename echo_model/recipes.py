@@ -77,9 +77,11 @@ def recipe_names(kind: str) -> list[str]:
     return [r.name for r in RECIPES.values() if r.kind == kind]
 
 
-def policy_config(name: str = "tiny", variant: str = "full", mode: str = "keystep",
-                  encoder: EncoderConfig | None = None, dense_keysteps: bool = False) -> PolicyConfig:
+def policy_config(name: str = "tiny", variant: str | None = None, mode: str | None = None,
+                  encoder: EncoderConfig | None = None, dense_keysteps: bool | None = None) -> PolicyConfig:
     """The policy recipe's model config with a Table I variant and a mode (`configure`); `encoder` (e.g. a
-    pretrained run's) replaces the recipe's encoder config."""
+    pretrained run's) replaces the recipe's encoder config. None keeps the recipe's value."""
     base = recipe("policy", name).model
-    return configure(base, lookup(VARIANTS, variant, "variant"), mode, encoder, dense_keysteps)
+    chosen = lookup(VARIANTS, variant, "variant") if variant is not None else base.variant
+    return configure(base, chosen, mode if mode is not None else base.mode, encoder,
+                     dense_keysteps if dense_keysteps is not None else base.dense_keysteps)

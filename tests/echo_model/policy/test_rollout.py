@@ -79,8 +79,12 @@ def test_policy_pilot_keystep_and_chunk_loops(env):
     setup = SensorSetup.from_preset(0.0, "ideal")
     model = EchoPolicy(small_config("full"))
     pilot = Recording(PolicyPilot(model, env.task.instruction))
-    rollout = run_keysteps(env, pilot, setup, SEED, max_queries=3, max_frames=30)
+    progress = []
+    rollout = run_keysteps(env, pilot, setup, SEED, max_queries=3, max_frames=30,
+                           on_decision=lambda frames, decisions: progress.append((frames, decisions)))
     assert rollout.queries == len(pilot.seen) <= 3 and rollout.frames <= 29 and len(rollout.moments) >= 2
+    assert [d for _, d in progress] == list(range(1, rollout.queries + 1))  # progress after every decision
+    assert [f for f, _ in progress] == [m.frame for m in rollout.moments[1:]]
     windows = [m.window_us for m in rollout.moments]
     assert windows[0] == (0, 0) and all(a[1] == b[0] for a, b in zip(windows, windows[1:]))  # segments chain
     assert all(m.window_us[1] == m.frame * FRAME_US for m in rollout.moments)
@@ -96,8 +100,11 @@ def test_policy_pilot_keystep_and_chunk_loops(env):
 
     chunk_model = EchoPolicy(small_config("full", "chunk", horizon=4))
     chunk_pilot = Recording(PolicyPilot(chunk_model, env.task.instruction))
-    chunked = run_chunks(env, chunk_pilot, setup, SEED, window_intervals=4, max_frames=11)
+    progress.clear()
+    chunked = run_chunks(env, chunk_pilot, setup, SEED, window_intervals=4, max_frames=11,
+                         on_decision=lambda frames, decisions: progress.append((frames, decisions)))
     assert chunked.frames == 10 and chunked.queries == 3  # 4 + 4 + 2 control steps
+    assert progress == [(4, 1), (8, 2), (10, 3)]
     assert [m.frame for m in chunk_pilot.seen] == [0, 4, 8]
     assert [m.window_us for m in chunk_pilot.seen] == [(0, 0), (0, 4 * FRAME_US), (4 * FRAME_US, 8 * FRAME_US)]
 
