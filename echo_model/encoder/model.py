@@ -4,7 +4,7 @@
 
 Read top to bottom: conv stem (ConvStage x len(stem_channels), each halving the resolution), a 1x1 projection
 to width D, adaptive average pooling to the 8x8 token grid, learned position embeddings, `depth` pre-norm
-attention blocks, final LayerNorm. The `paper` preset has about 60M parameters at D=1024.
+attention blocks, final LayerNorm. The `paper` recipe has about 60M parameters at D=1024.
 
 Resolution: H_e and W_e must be divisible by the stem stride (8 for three stages) and give at least an 8x8
 map after the stem; sim volumes (128x128) give 16x16 which pooling averages 2x2 to 8x8, synthetic ones

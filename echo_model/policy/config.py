@@ -1,6 +1,6 @@
 """Frozen configs of the ECHO policy (paper Sec. III-A, IV-C, IV-D, V-A), its presets and the Table I variants.
 
-A policy config is a preset (sizes) + a variant (which ECHO blocks are on) + a mode (keystep H = 1 or chunk H = 16).
+A policy config is a recipe (sizes) + a variant (which ECHO blocks are on) + a mode (keystep H = 1 or chunk H = 16).
 `echo_model.recipes.policy_config(recipe, variant, mode)` builds one; configs round-trip through
 `echo_model.config_dicts` so a checkpoint carries the exact config it was trained with.
 """

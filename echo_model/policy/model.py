@@ -16,7 +16,7 @@ Flow matching (pi0): x_tau = tau eps + (1 - tau) a, the expert regresses v = eps
 distribution; `sample_actions` integrates 10 Euler steps from tau = 1 to 0, computing the prefix once per query
 and reusing its keys and values (a KV cache) for every step.
 
-Batch keys (see echo_model.policy_data): rgb (B, H, W, 3) uint8; events, future_events (B, 6, He, We) float32;
+Batch keys (see echo_model.policy.samples and .conventions): rgb (B, H, W, 3) uint8; events, future_events (B, 6, He, We) float32;
 future_valid (B,) bool; language (B, L) int64 bytes + 1, 0 = padding; state (B, 10) float32; context_centres
 (B, M, 3) float32 m; context_mask (B, M) bool; actions (B, H, 10) float32 (training only).
 """

@@ -123,7 +123,7 @@ class PolicyPilot:
         self._generator.manual_seed(int(seed) % 2**63)
 
     def actions(self, moment: Moment) -> np.ndarray:
-        """(H, 10) actions in physical units (policy_data conventions) for this moment."""
+        """(H, 10) actions in physical units (echo_model.policy.conventions) for this moment."""
         p = moment.proprio
         height, width = moment.rgb.shape[:2]
         volume = event_volume(moment, height, width) if self.config.variant.events else None
