@@ -3,7 +3,7 @@
 Writes a synthetic recording (EVT3 EventPacket every 1 ms of sensor time as the metavision driver sends them,
 30 Hz rgb8 images, 100 Hz joint states), then times, in this process and on the same file:
   read    `mcap.reader.make_reader(f).iter_messages()` over every message (the bare read)
-  import  `import_mcap` end to end: read, decode EVT3, images and joints, build the episode, write the shard
+  import  `import_recordings` end to end: read, decode EVT3, images and joints, build the episode, write the shard
 and prints events/s, import / read and (import - read) / read -- what decoding and writing cost on top of the
 read, in units of the read -- for zstd-compressed and uncompressed chunks, with the import split into our part
 (read + decode on a worker thread + building the episode) and the store's DatasetWriter.write_shard. What an
@@ -29,8 +29,8 @@ from mcap_ros2.writer import Writer  # noqa: E402
 
 from echo_data.io import msgdefs  # noqa: E402
 from echo_data.io.evt3 import Evt3Encoder  # noqa: E402
-from echo_data.io.importer import ImportConfig, build_episodes, import_mcap  # noqa: E402
-from echo_data.io.mcap_files import recording_files  # noqa: E402
+from echo_data.io.importer import ImportConfig, build_episodes, import_recordings  # noqa: E402
+from echo_data.io.mcap_files import McapSource  # noqa: E402
 from echo_data.io.recording import TopicChoice, read_recording  # noqa: E402
 from echo_data.store import DatasetWriter  # noqa: E402
 from echo_data.store.episode import EventArrays  # noqa: E402
@@ -117,7 +117,7 @@ def main() -> None:
         events = sensor_events(args.events, args.seconds, np.random.default_rng(0))
         warm = work / "warm.mcap"
         write_recording(warm, EventArrays(*(getattr(events, k)[:20000] for k in "txyp")), 0.2, CompressionType.NONE)
-        import_mcap([warm], work / "warm", progress=False)  # compiled decoders loaded before timing
+        import_recordings([warm], work / "warm", progress=False)  # compiled decoders loaded before timing
         for compression in (CompressionType.ZSTD, CompressionType.NONE):
             path = work / f"rec-{compression.name.lower()}.mcap"
             write_recording(path, events, args.seconds, compression)
@@ -125,10 +125,10 @@ def main() -> None:
             out = work / "ds"
 
             def run_decode():
-                rec = read_recording(recording_files(path), TopicChoice())
+                rec = read_recording(McapSource([path]), TopicChoice())
                 return build_episodes(rec, ImportConfig(), 0, True, path)[0]
 
-            import_s = best(lambda: import_mcap([path], out, progress=False), args.repeats, out)
+            import_s = best(lambda: import_recordings([path], out, progress=False), args.repeats, out)
             decode_s = best(run_decode, args.repeats)
             episodes = run_decode()
             write_s = best(lambda: DatasetWriter(out, {}, episodes[0].rgb.shape[1:3], (HEIGHT, WIDTH)).write_shard(

@@ -1,4 +1,4 @@
-"""`echo-data import-mcap | export-mcap`: real-robot ROS 2 recordings in and out of format v1."""
+"""`echo-data import (alias import-mcap) | export-mcap`: real recordings in, ROS 2 MCAP out of format v1."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -16,9 +16,9 @@ def _usage_error(message: str) -> None:
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("import-mcap")
-    def import_mcap(
-        inputs: list[Path] = typer.Argument(..., help="MCAP files or rosbag2 directories, one recording each"),
+    def import_recordings(
+        inputs: list[Path] = typer.Argument(..., help="recordings: MCAP files, rosbag2 folders (mcap or sqlite3), ROS 1 "
+                                            ".bag, Prophesee/DVSync .raw (EVT 3.0, EVT 2.0), AEDAT 4.0; one episode each"),
         out: Path = typer.Option(..., "--out", help="dataset directory (created, or resumed)"),
         events_topic: Optional[str] = typer.Option(None, "--events-topic",
                                                    help="event topic (default: the one of an event type)"),
@@ -29,25 +29,55 @@ def register(app: typer.Typer) -> None:
         split_topic: Optional[str] = typer.Option(None, "--split-topic", help="each message on it starts a new episode"),
         gripper_joint: Optional[str] = typer.Option(None, "--gripper-joint", help="joint whose range gives the opening"),
         gripper_closed_high: bool = typer.Option(False, "--gripper-closed-high", help="the gripper joint grows as it closes"),
-        task: str = typer.Option("real", "--task", help="task name of the episodes"),
-        instruction: str = typer.Option("", "--instruction", help="language instruction of the episodes"),
-        ev: float = typer.Option(0.0, "--ev", help="lighting label in EV relative to normal light (e.g. -4 for dark)"),
-        keysteps: str = typer.Option("auto", "--keysteps", help="auto (PerAct's rule), or FILE.json: a list of frame "
-                                     "indices (one episode), or an object mapping episode ids to such lists"),
+        task: Optional[str] = typer.Option(None, "--task", help="task name (default: the recording's own, else 'real')"),
+        instruction: Optional[str] = typer.Option(None, "--instruction", help="language instruction (default: the "
+                                                  "recording's own, else empty)"),
+        ev: Optional[float] = typer.Option(None, "--ev", help="lighting label in EV relative to normal light (e.g. -4 "
+                                           "for dark; default: the recording's own, else 0)"),
+        keysteps: str = typer.Option("auto", "--keysteps", help="auto (the recording's own keysteps, else PerAct's "
+                                     "rule), or FILE.json: a list of frame indices (one episode), or an object mapping "
+                                     "episode ids to such lists"),
+        stamp_anchor: str = typer.Option("first", "--stamp-anchor", help="first|last: the event of an evt3 packet its "
+                                         "header stamp follows (first: metavision driver since late 2022)"),
+        frame_rate: Optional[float] = typer.Option(None, "--frame-rate", metavar="HZ",
+                                                   help="frame clock for recordings without images (event-only)"),
+        proprio: Optional[Path] = typer.Option(None, "--proprio", help="robot state table FILE.parquet|csv: t_us and "
+                                               "joint_*/gripper/eef_* columns (schemas/README.md)"),
+        video: Optional[Path] = typer.Option(None, "--video", help="FILE.mp4 of the frames that go with a .raw "
+                                             "recording (DVSync APS)"),
+        video_times: Optional[Path] = typer.Option(None, "--video-times", help="FILE of the video's frame times, us on "
+                                                   "the events' clock, one per line (default: from the header)"),
+        sensor_size: Optional[str] = typer.Option(None, "--sensor-size", metavar="WIDTHxHEIGHT",
+                                                  help="sensor size of a .raw file whose header has none"),
     ) -> None:
-        """Import wrist event-camera recordings: events, RGB, joints and pose on one clock, keysteps detected."""
-        from echo_data.io.importer import ImportConfig, import_mcap as run_import
+        """Import wrist event-camera recordings: events, triggers, RGB, robot state on one clock, keysteps detected."""
+        from echo_data.io.importer import ImportConfig, import_recordings as run_import
         from echo_data.io.recording import TopicChoice
+        from echo_data.io.sources import RawOptions
 
         keystep_file = None
         if keysteps != "auto":
             keystep_file = Path(keysteps)
             if not keystep_file.is_file():
                 _usage_error(f"--keysteps: no such file {keysteps}; give 'auto' or a JSON file of keystep frames")
+        if stamp_anchor not in ("first", "last"):
+            _usage_error(f"--stamp-anchor: {stamp_anchor!r}; give first or last")
+        if frame_rate is not None and not frame_rate > 0:
+            _usage_error(f"--frame-rate: {frame_rate}; give a rate in Hz above 0")
+        for flag, path in (("--proprio", proprio), ("--video", video), ("--video-times", video_times)):
+            if path is not None and not path.is_file():
+                _usage_error(f"{flag}: no such file {path}")
+        size = None
+        if sensor_size is not None:
+            parts = sensor_size.lower().split("x")
+            if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 for p in parts):
+                _usage_error(f"--sensor-size: {sensor_size!r}; give WIDTHxHEIGHT, e.g. 1280x720")
+            size = (int(parts[0]), int(parts[1]))
         cfg = ImportConfig(
             topics=TopicChoice(events_topic, image_topic, joints_topic, pose_topic, split_topic),
             gripper_joint=gripper_joint, gripper_closed_high=gripper_closed_high, task=task, instruction=instruction,
-            ev=ev, keysteps=keystep_file)
+            ev=ev, keysteps=keystep_file, stamp_anchor=stamp_anchor, frame_rate=frame_rate, proprio=proprio,
+            raw=RawOptions(size, video, video_times))
         with user_errors():
             result = run_import(inputs, out, cfg)
         for warning in result.warnings:
@@ -55,8 +85,11 @@ def register(app: typer.Typer) -> None:
         skipped = f" ({len(result.episodes_skipped)} already there)" if result.episodes_skipped else ""
         n = len(result.episodes_written)
         typer.echo(f"imported {n} episode{'' if n == 1 else 's'}{skipped}, {result.frames} frames, "
-                   f"{result.events / 1e6:.2f} M events in {result.seconds:.1f} s -> {out} "
-                   f"(clock and drop counts: {out}/imports/)")
+                   f"{result.events / 1e6:.2f} M events, {result.triggers} triggers in {result.seconds:.1f} s -> {out} "
+                   f"(clock, drop and trigger counts: {out}/imports/)")
+
+    app.command("import")(import_recordings)
+    app.command("import-mcap", help="Alias of `import`.")(import_recordings)
 
     @app.command("export-mcap")
     def export_mcap(

@@ -4,7 +4,8 @@ Word type in the top 4 bits (docs.prophesee.ai, "EVT 3.0 Format"):
   0x0 EVT_ADDR_Y   y (11 bits), system type (bit 11)       0x2 EVT_ADDR_X   x (11 bits), polarity (bit 11): one event
   0x3 VECT_BASE_X  base x (11 bits), polarity (bit 11)     0x4 VECT_12 / 0x5 VECT_8  validity mask of 12 / 8 pixels
   0x6 EVT_TIME_LOW time bits 0-11                          0x8 EVT_TIME_HIGH time bits 12-23
-  0xA EXT_TRIGGER, 0xE OTHERS, 0x7 / 0xF CONTINUED, 0x9 padding: carry no CD event and are skipped.
+  0xA EXT_TRIGGER         edge (bit 0: 1 rising), channel id (bits 8-11): an external trigger at the current time
+  0xE OTHERS, 0x7 / 0xF CONTINUED, 0x9 padding: carry no event and are skipped.
 A vector word's events are at base x + bit index with the base's polarity; the base then advances by 12 or 8.
 Event time = (time_high << 12) | time_low in us, 24 bits, so it wraps every 2^24 us = 16.777216 s: a TIME_HIGH more
 than 10 steps below the previous one starts a new epoch (smaller steps back are sensor jitter), as in
@@ -20,9 +21,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from echo_data.store.episode import EventArrays
+from echo_data.store.episode import EventArrays, TriggerArrays
 
-ADDR_Y, ADDR_X, VECT_BASE_X, VECT_12, VECT_8, TIME_LOW, TIME_HIGH = 0x0, 0x2, 0x3, 0x4, 0x5, 0x6, 0x8
+ADDR_Y, ADDR_X, VECT_BASE_X, VECT_12, VECT_8, TIME_LOW, TIME_HIGH, EXT_TRIGGER = 0x0, 0x2, 0x3, 0x4, 0x5, 0x6, 0x8, 0xA
 WRAP_US = 1 << 24
 MAX_COORD = 2047  # 11-bit addresses
 _BACKWARD_JITTER = 10  # TIME_HIGH steps back that are not a wrap (event_camera_codecs' MIN_DISTANCE)
@@ -34,10 +35,11 @@ _Y, _LOW, _HIGH, _BASE, _POL, _HAS_HIGH, _VALID, _SKIPPED, _LATEST = range(9)
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode(words, i, packet_ends, k, width, height, state, t, x, y, p, n, packet_event_ends):
-    """Decode `words` from word i (in packet k, an index into packet_ends), writing events into t/x/y/p from row n,
-    until the words end or fewer than ROOM rows are left. Returns (next word, its packet, next row, off-sensor
-    drops, events timed before an event decoded earlier); the decoder state is saved, so a call resumes there.
+def _decode(words, i, packet_ends, k, width, height, state, t, x, y, p, n, packet_event_ends, trig, m):
+    """Decode `words` from word i (in packet k, an index into packet_ends), writing events into t/x/y/p from row n
+    and triggers into trig (3, T) int64 rows [t, channel, edge] from column m, until the words end, fewer than ROOM
+    rows are left or trig is full. Returns (next word, its packet, next row, next trigger, off-sensor drops, events
+    timed before an event decoded earlier); the decoder state is saved, so a call resumes there.
 
     packet_ends: (P,) increasing word index where each packet ends; packet_event_ends[k] gets the row at each end.
     An ADDR_X row is written before knowing whether it is on the sensor and `n` advances only if it is, so the
@@ -61,14 +63,15 @@ def _decode(words, i, packet_ends, k, width, height, state, t, x, y, p, n, packe
     y_code = ADDR_Y if valid else -1
     dropped = 0
     backwards = 0
-    if t.shape[0] < ROOM:
-        return i, k, n, dropped, backwards
+    if t.shape[0] < ROOM or m >= trig.shape[1]:
+        return i, k, n, m, dropped, backwards
     last_row = np.uint64(t.shape[0] - ROOM)
     i = np.uint64(i)
     n = np.uint64(n)
     num_words = words.shape[0]
     num_packets = packet_ends.shape[0]
-    while k <= num_packets and n <= last_row:
+    trig_full = False
+    while k <= num_packets and n <= last_row and not trig_full:
         stop = np.uint64(packet_ends[k] if k < num_packets else num_words)
         run_end = min(stop, i + (last_row - n) // np.uint64(ROOM - 1) + np.uint64(1))  # words that fit for sure
         while i < run_end:
@@ -128,6 +131,14 @@ def _decode(words, i, packet_ends, k, width, height, state, t, x, y, p, n, packe
                     else:
                         dropped += 1
                 base += bits
+            elif code == EXT_TRIGGER:
+                trig[0, m] = now
+                trig[1, m] = (w >> 8) & 0xF
+                trig[2, m] = w & 1
+                m += 1
+                if m == trig.shape[1]:
+                    trig_full = True
+                    break
         if i == stop:
             if k < num_packets:
                 packet_event_ends[k] = n
@@ -141,7 +152,7 @@ def _decode(words, i, packet_ends, k, width, height, state, t, x, y, p, n, packe
     state[_VALID] = valid
     state[_SKIPPED] = skipped
     state[_LATEST] = latest
-    return i, k, n, dropped, backwards
+    return i, k, n, m, dropped, backwards
 
 
 class Evt3Decoder:
@@ -156,6 +167,27 @@ class Evt3Decoder:
         self._state = np.zeros(9, np.int64)
         self.dropped_off_sensor = 0
         self.events_out_of_order = 0  # events timed before an event decoded earlier: 0 means they come out sorted
+        self._trig = np.empty((3, 64), np.int64)
+        self._num_triggers = 0
+
+    def set_epoch_near(self, t_us: int, words: np.ndarray) -> None:
+        """Before the first decode: put the 24-bit times in the 2^24 us epoch that brings the stream's first
+        TIME_HIGH nearest to t_us (a recorder's start timestamp holds the high bits the stream does not carry)."""
+        highs = np.flatnonzero((np.asarray(words, np.uint16) >> 12) == TIME_HIGH)
+        if not len(highs):
+            return
+        first = (int(words[highs[0]]) & 0xFFF) << 12
+        epoch = t_us - t_us % WRAP_US
+        candidates = [epoch - WRAP_US + first, epoch + first, epoch + WRAP_US + first]
+        start = min(candidates, key=lambda c: abs(c - t_us))
+        self._state[_HIGH] = start - start % WRAP_US
+
+    def triggers(self) -> TriggerArrays:
+        """External triggers decoded so far: t in sensor us (epochs unwrapped), channel id, polarity +1 rising /
+        -1 falling."""
+        m = self._num_triggers
+        return TriggerArrays(self._trig[0, :m].copy(), self._trig[1, :m].astype(np.int16),
+                             np.where(self._trig[2, :m] > 0, 1, -1).astype(np.int8))
 
     @property
     def skipped_words(self) -> int:
@@ -186,13 +218,18 @@ class Evt3Decoder:
         i = k = 0
         n = start
         while True:
-            i, k, n, dropped, backwards = _decode(words, i, ends, k, self.width, self.height, self._state, out.t, out.x,
-                                                  out.y, out.p, n, packet_event_ends)
+            i, k, n, m, dropped, backwards = _decode(words, i, ends, k, self.width, self.height, self._state, out.t,
+                                                     out.x, out.y, out.p, n, packet_event_ends, self._trig,
+                                                     self._num_triggers)
             self.dropped_off_sensor += int(dropped)
             self.events_out_of_order += int(backwards)
+            self._num_triggers = int(m)
             if k > len(ends):
                 return out, int(n), packet_event_ends - start
-            out = _doubled(out, int(n))
+            if m == self._trig.shape[1]:
+                self._trig = np.concatenate([self._trig, np.empty_like(self._trig)], axis=1)
+            else:
+                out = _doubled(out, int(n))
 
 
 def _doubled(events: EventArrays, rows: int) -> EventArrays:

@@ -6,7 +6,8 @@ Topics (schemas are ros2msg, messages CDR; header stamps = log times):
                       red where ON events outnumber OFF, blue where OFF do; stamped at the interval's end. A
                       Foxglove type, so the file keeps a single sensor_msgs image topic for import-mcap.
   /wrist/events       event_camera_msgs/msg/EventPacket, encoding evt3: the raw events, one packet per
-                      `packet_us` of sensor time, stamped at the packet's last event
+                      `packet_us` of sensor time, stamped at the packet's first event (as the metavision
+                      driver stamps a packet with the arrival of its first buffer)
   /joint_states       sensor_msgs/msg/JointState: joint_1..joint_J (rad) and, where known, `gripper` (opening 0..1)
   /eef_pose           geometry_msgs/msg/PoseStamped (frame_id `base`), where the episode has poses
   /keysteps           rcl_interfaces/msg/Log, one INFO entry per keystep (Foxglove's Log panel lists them)
@@ -97,7 +98,7 @@ def _packet_messages(ep: EpisodeReader, cfg: ExportConfig) -> Iterator[tuple[int
         if i1 == i0:
             continue
         words = encoder.encode(EventArrays(sensor[i0:i1], events.x[i0:i1], events.y[i0:i1], events.p[i0:i1]))
-        ns = cfg.host_start_ns + int(events.t[i1 - 1]) * 1000
+        ns = cfg.host_start_ns + int(events.t[i0]) * 1000
         yield ns, EVENTS_TOPIC, {"header": _header(ns, "event_camera"), "height": height, "width": width, "seq": seq,
                                  "time_base": 0, "encoding": "evt3", "is_bigendian": False,
                                  "events": words.astype("<u2").tobytes()}

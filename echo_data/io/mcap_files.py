@@ -15,7 +15,6 @@ from __future__ import annotations
 import io
 import mmap
 import os
-import re
 import struct
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -29,7 +28,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError, UnsupportedCompressionError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Message, Metadata, Schema
 
 try:  # mcap's own optional decompressors
     import zstandard
@@ -41,21 +40,6 @@ except ImportError:
     lz4 = None
 
 from echo_data.store.errors import DatasetError
-
-
-def recording_files(path: Path) -> list[Path]:
-    """The .mcap files of one recording: the file itself, or a bag directory's files in split order (_0, _1, ...)."""
-    path = Path(path)
-    if path.is_file():
-        return [path]
-    if not path.is_dir():
-        raise DatasetError(path, "no such file or directory", "give an .mcap file or a rosbag2 directory of them")
-    files = sorted(path.glob("*.mcap"), key=lambda p: [int(s) if s.isdigit() else s for s in re.split(r"(\d+)", p.name)])
-    if not files:
-        other = sorted(p.suffix for p in path.iterdir() if p.suffix in (".db3", ".bag"))
-        fix = "convert it first: ros2 bag convert -i BAG -o out.yaml (storage_id: mcap)" if other else "pass .mcap files"
-        raise DatasetError(path, "directory holds no .mcap files", fix)
-    return files
 
 
 @dataclass
@@ -82,7 +66,7 @@ _MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _CHUNK_HEAD = struct.Struct("<QQQII")  # message start / end time, uncompressed size and crc, compression's length
-_KEPT = (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK, Opcode.DATA_END, Opcode.FOOTER)
+_KEPT = (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK, Opcode.METADATA, Opcode.DATA_END, Opcode.FOOTER)
 LOOKAHEAD_CHUNKS = 2
 
 
@@ -246,6 +230,8 @@ def _parsed(opcode: int, body: memoryview) -> list:
         return [_message(body, memoryview(body), 0, len(body))]
     if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
         return [_definition(opcode, body)]
+    if opcode == Opcode.METADATA:
+        return [Metadata.read(ReadDataStream(io.BytesIO(body)))]
     return []
 
 
@@ -364,12 +350,14 @@ def _definitions(records: Iterator) -> Iterator:
 
 
 def read_messages(files: list[Path], topics: set[str], stats: list[ReadStats], on_bytes=lambda n: None,
-                  runs: frozenset[str] = frozenset()) -> Iterator[tuple[str, int | np.ndarray, memoryview | MessageRun]]:
+                  runs: frozenset[str] = frozenset(), metadata: dict | None = None
+                  ) -> Iterator[tuple[str, int | np.ndarray, memoryview | MessageRun]]:
     """(topic, log_time ns, CDR bytes as a memoryview) of every message on `topics`, file after file, in file
     order per topic. A view may point into a whole decompressed chunk: copy what is kept. The messages of a topic
     in `runs` come a chunk at a time instead: (topic, (M,) int64 log times, MessageRun).
 
-    Appends one ReadStats per file to `stats` (filled in as the file is read); on_bytes(n) reports progress.
+    Appends one ReadStats per file to `stats` (filled in as the file is read); on_bytes(n) reports progress; the
+    files' Metadata records go into `metadata` (name -> key/value dict).
     """
     for path in files:
         buf = _mapped(path)
@@ -388,6 +376,26 @@ def read_messages(files: list[Path], topics: set[str], stats: list[ReadStats], o
                     yield topic, record.log_time, record.data
             elif isinstance(record, Channel) and record.topic in topics:
                 wanted[record.id] = record.topic
+            elif isinstance(record, Metadata) and metadata is not None:
+                metadata[record.name] = dict(record.metadata)
+
+
+class McapSource:
+    """The .mcap files of one recording, read by the reader above (see recording.MessageSource)."""
+
+    ros1 = False
+
+    def __init__(self, files: list[Path]):
+        self.files = [Path(f) for f in files]
+        self.where = self.files[0] if len(self.files) == 1 else self.files[0].parent
+        self.stats: list[ReadStats] = []
+        self.metadata: dict[str, dict] = {}
+
+    def topics(self) -> tuple[dict[str, str], dict[str, int]]:
+        return list_topics(self.files)
+
+    def messages(self, topics: set[str], on_bytes, runs: frozenset[str]) -> Iterator:
+        return read_messages(self.files, topics, self.stats, on_bytes, runs, self.metadata)
 
 
 def _chunk_messages(chunk: Chunk, wanted: dict[int, str], runs: frozenset[str]) -> Iterator:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 
 EVENT_PACKET = "event_camera_msgs/msg/EventPacket"
+LEGACY_EVENT_PACKET = "event_array_msgs/msg/EventArray"  # EventPacket's name before event_camera_msgs, same fields
 DVS_EVENT_ARRAY = "dvs_msgs/msg/EventArray"
 PROPHESEE_EVENT_ARRAY = "prophesee_event_msgs/msg/EventArray"
 IMAGE = "sensor_msgs/msg/Image"
@@ -18,7 +19,8 @@ POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 RAW_IMAGE = "foxglove_msgs/msg/RawImage"
 LOG = "rcl_interfaces/msg/Log"
 
-EVENT_TYPES = (EVENT_PACKET, DVS_EVENT_ARRAY, PROPHESEE_EVENT_ARRAY)
+PACKET_TYPES = (EVENT_PACKET, LEGACY_EVENT_PACKET)
+EVENT_TYPES = (EVENT_PACKET, LEGACY_EVENT_PACKET, DVS_EVENT_ARRAY, PROPHESEE_EVENT_ARRAY)
 IMAGE_TYPES = (IMAGE, COMPRESSED_IMAGE)
 
 _TIME = "int32 sec\nuint32 nanosec\n"
@@ -82,6 +84,8 @@ _TEXTS = {
         "uint32 line\n"
     ),
 }
+
+_TEXTS[LEGACY_EVENT_PACKET] = _TEXTS[EVENT_PACKET]
 
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
                "int64", "uint64", "string", "wstring"}

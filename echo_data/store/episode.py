@@ -41,6 +41,43 @@ class EventArrays:
 
 
 @dataclass
+class TriggerArrays:
+    """External trigger edges on the event camera's clock. t: (N,) int64 us; channel: (N,) int16 trigger input id;
+    polarity: (N,) int8, +1 rising / -1 falling edge."""
+
+    t: np.ndarray
+    channel: np.ndarray
+    polarity: np.ndarray
+
+    @classmethod
+    def empty(cls) -> "TriggerArrays":
+        return cls(np.zeros(0, np.int64), np.zeros(0, np.int16), np.zeros(0, np.int8))
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def select(self, rows) -> "TriggerArrays":
+        return TriggerArrays(self.t[rows], self.channel[rows], self.polarity[rows])
+
+
+@dataclass
+class ImuSamples:
+    """Inertial samples of the camera. t: (N,) int64 us; accel: (N, 3) float32 m/s^2; gyro: (N, 3) float32 rad/s;
+    temperature: (N,) float32 degrees C (NaN where the sensor gives none)."""
+
+    t: np.ndarray
+    accel: np.ndarray
+    gyro: np.ndarray
+    temperature: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def select(self, rows) -> "ImuSamples":
+        return ImuSamples(self.t[rows], self.accel[rows], self.gyro[rows], self.temperature[rows])
+
+
+@dataclass
 class Episode:
     """One demonstration. F frames, K keysteps, N events; times are integer microseconds from the episode start.
 
@@ -50,6 +87,9 @@ class Episode:
     keystep_frame (K,) frame index of each keystep, starting with 0 and strictly increasing;
     keystep_target_pos (K, 3), keystep_target_quat (K, 4) xyzw, keystep_gripper (K,) command (-1 open, +1 closed).
     events: the wrist event stream, every t in [t_us[0], t_us[-1] + frame interval).
+    rgb is (F, 0, 0, 3) in a dataset without RGB, whose frames are ticks of a frame clock (schemas/README.md).
+    triggers, imu: the camera's external triggers and inertial samples on the same timeline (None: not recorded,
+    no table is written).
     """
 
     episode: int
@@ -72,6 +112,8 @@ class Episode:
     events: EventArrays = field(default_factory=EventArrays.empty)
     attempts: int = 1
     source: str = "sim"
+    triggers: TriggerArrays | None = None
+    imu: ImuSamples | None = None
 
     @property
     def num_frames(self) -> int:

@@ -14,6 +14,8 @@ STEPS_PARQUET = "steps.parquet"
 KEYSTEPS_PARQUET = "keysteps.parquet"
 SHARD_EPISODES_PARQUET = "episodes.parquet"
 SHARD_JSON = "shard.json"
+TRIGGERS_PARQUET = "triggers.parquet"  # recordings with external triggers
+IMU_PARQUET = "imu.parquet"  # recordings with inertial samples
 
 RGB = "rgb"
 EVENTS_T, EVENTS_X, EVENTS_Y, EVENTS_P = "events/t", "events/x", "events/y", "events/p"

@@ -22,11 +22,24 @@ DATASET_JSON_SCHEMA = {
         "version": {"type": "integer"},
         "config": {"type": "object", "description": "creation config: task, ev, sensor, sim, seeds, source"},
         "config_hash": {"type": "string", "description": "sha256 of the canonical JSON of config, first 16 hex"},
-        "rgb_size": {"type": "array", "items": {"type": "integer", "minimum": 1}, "minItems": 2, "maxItems": 2,
-                     "description": "[height, width] of rgb frames, pixels"},
+        "rgb_size": {"type": "array", "items": {"type": "integer", "minimum": 0}, "minItems": 2, "maxItems": 2,
+                     "description": "[height, width] of rgb frames, pixels; [0, 0] in a dataset without RGB "
+                                    "(frame_clock source 'rate')"},
         "event_size": {"type": "array", "items": {"type": "integer", "minimum": 1}, "minItems": 2, "maxItems": 2,
                        "description": "[height, width] of the event sensor, pixels"},
         "episodes_per_shard": {"type": "integer", "minimum": 1},
+        "frame_clock": {
+            "type": "object",
+            "description": "where the frames (rows of steps.parquet) come from; absent: 'rgb'",
+            "required": ["source"],
+            "properties": {
+                "source": {"enum": ["rgb", "rate"], "description": "rgb: one row per RGB image; rate: a clock "
+                           "of rate_hz ticks from the episode's first event, for recordings without images"},
+                "rate_hz": {"type": "number", "exclusiveMinimum": 0},
+            },
+            "if": {"properties": {"source": {"const": "rate"}}},
+            "then": {"required": ["source", "rate_hz"]},
+        },
         "stages": {
             "type": "object",
             "description": "one record per stage that added arrays to the shards",
@@ -95,7 +108,10 @@ def write_dataset_json(root: Path, meta: dict) -> None:
     atomic_write_text(Path(root) / DATASET_JSON, json.dumps(meta, indent=2, sort_keys=True) + "\n")
 
 
-def new_dataset_meta(config: dict, rgb_size, event_size, episodes_per_shard: int) -> dict:
+def new_dataset_meta(config: dict, rgb_size, event_size, episodes_per_shard: int, frame_clock: dict | None = None
+                     ) -> dict:
+    """frame_clock: None for RGB frames, or {"source": "rate", "rate_hz": r} for a dataset without RGB."""
+    extra = {} if frame_clock is None else {"frame_clock": dict(frame_clock)}
     return {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
@@ -105,4 +121,10 @@ def new_dataset_meta(config: dict, rgb_size, event_size, episodes_per_shard: int
         "event_size": [int(v) for v in event_size],
         "episodes_per_shard": int(episodes_per_shard),
         "stages": {},
+        **extra,
     }
+
+
+def has_rgb(meta: dict) -> bool:
+    """Whether the dataset's frames are RGB images (else ticks of a frame clock, and no rgb array is stored)."""
+    return meta.get("frame_clock", {"source": "rgb"})["source"] == "rgb"

@@ -11,9 +11,9 @@ import pyarrow.parquet as pq
 
 from echo_data.store import layout
 from echo_data.store.arrays import RowArray, array_names
-from echo_data.store.episode import EventArrays
+from echo_data.store.episode import EventArrays, ImuSamples, TriggerArrays
 from echo_data.store.errors import DatasetError
-from echo_data.store.metadata import read_dataset_json
+from echo_data.store.metadata import has_rgb, read_dataset_json
 from echo_data.store.tables import EPISODES_SCHEMA
 
 
@@ -51,6 +51,11 @@ class Shard:
     @cached_property
     def meta(self) -> dict:
         return json.loads((self.path / layout.SHARD_JSON).read_text())
+
+    def sidecar(self, name: str) -> pa.Table | None:
+        """A table only some shards have (layout.TRIGGERS_PARQUET, layout.IMU_PARQUET), or None."""
+        path = self.path / name
+        return read_parquet(path) if path.is_file() else None
 
     @cached_property
     def frame_t_us(self) -> np.ndarray:
@@ -104,15 +109,44 @@ class EpisodeReader:
         return self.shard.array(layout.FRAME_EVENT_OFFSETS)[self._f0: self._f0 + self.num_frames + 1]
 
     def rgb(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """(n, H, W, 3) uint8 frames [start, stop)."""
+        """(n, H, W, 3) uint8 frames [start, stop); (n, 0, 0, 3) in a dataset without RGB."""
         start, stop, _ = slice(start, stop).indices(self.num_frames)
+        if not self.dataset.has_rgb:
+            return np.zeros((max(stop - start, 0), 0, 0, 3), np.uint8)
         return self.shard.array(layout.RGB)[self._f0 + start: self._f0 + max(start, stop)]
 
     def frame(self, index: int) -> np.ndarray:
-        """(H, W, 3) uint8."""
+        """(H, W, 3) uint8; (0, 0, 3) in a dataset without RGB."""
         if not 0 <= index < self.num_frames:
             raise IndexError(f"episode {self.episode} has frames 0..{self.num_frames - 1}, not {index}")
+        if not self.dataset.has_rgb:
+            return np.zeros((0, 0, 3), np.uint8)
         return self.shard.array(layout.RGB)[self._f0 + index]
+
+    def _sidecar_rows(self, name: str) -> pa.Table | None:
+        table = self.shard.sidecar(name)
+        if table is None:
+            return None
+        import pyarrow.compute as pc
+
+        return table.filter(pc.equal(table.column("episode_id"), self.episode))
+
+    def triggers(self) -> TriggerArrays | None:
+        """The episode's external triggers (t us from the episode start), or None where none were recorded."""
+        table = self._sidecar_rows(layout.TRIGGERS_PARQUET)
+        if table is None:
+            return None
+        return TriggerArrays(table.column("t_us").to_numpy(), table.column("channel").to_numpy(),
+                             table.column("polarity").to_numpy())
+
+    def imu(self) -> ImuSamples | None:
+        """The episode's inertial samples (t us from the episode start), or None where none were recorded."""
+        table = self._sidecar_rows(layout.IMU_PARQUET)
+        if table is None:
+            return None
+        vec = lambda name: np.asarray(table.column(name).to_pylist(), np.float32).reshape(-1, 3)  # noqa: E731
+        return ImuSamples(table.column("t_us").to_numpy(), vec("accel"), vec("gyro"),
+                          table.column("temperature").to_numpy())
 
     def _event_rows(self, i0: int, i1: int) -> EventArrays:
         a = self.shard.array
@@ -169,6 +203,7 @@ class Dataset:
         self.meta = read_dataset_json(self.root)
         self.rgb_size = tuple(self.meta["rgb_size"])
         self.event_size = tuple(self.meta["event_size"])
+        self.has_rgb = has_rgb(self.meta)  # False: frames are ticks of meta["frame_clock"], no rgb array
         self.shards = [Shard(p) for p in sorted(layout.shards_dir(self.root).glob("shard-*")) if p.is_dir()]
         self._by_name = {s.name: s for s in self.shards}
 

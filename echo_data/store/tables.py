@@ -88,7 +88,40 @@ EPISODES_SCHEMA = pa.schema(
     },
 )
 
-TABLE_SCHEMAS = {"steps": STEPS_SCHEMA, "keysteps": KEYSTEPS_SCHEMA, "episodes": EPISODES_SCHEMA}
+TRIGGERS_SCHEMA = pa.schema(
+    [
+        pa.field("episode_id", pa.int64(), nullable=False),
+        pa.field("t_us", pa.int64(), nullable=False),
+        pa.field("channel", pa.int16(), nullable=False),
+        pa.field("polarity", pa.int8(), nullable=False),
+    ],
+    metadata={
+        "description": "one row per external trigger edge the event camera recorded (imported recordings)",
+        "t_us": "microseconds from the episode start, the clock of events/t",
+        "channel": "trigger input id of the camera",
+        "polarity": "+1 rising edge, -1 falling edge",
+    },
+)
+
+IMU_SCHEMA = pa.schema(
+    [
+        pa.field("episode_id", pa.int64(), nullable=False),
+        pa.field("t_us", pa.int64(), nullable=False),
+        pa.field("accel", _vec(3), nullable=False),
+        pa.field("gyro", _vec(3), nullable=False),
+        pa.field("temperature", _f32, nullable=False),
+    ],
+    metadata={
+        "description": "one row per inertial sample of the event camera (imported recordings)",
+        "t_us": "microseconds from the episode start, the clock of events/t",
+        "accel": "acceleration, m/s^2, camera frame",
+        "gyro": "angular velocity, rad/s, camera frame",
+        "temperature": "IMU temperature, degrees C (NaN if not measured)",
+    },
+)
+
+TABLE_SCHEMAS = {"steps": STEPS_SCHEMA, "keysteps": KEYSTEPS_SCHEMA, "episodes": EPISODES_SCHEMA,
+                 "triggers": TRIGGERS_SCHEMA, "imu": IMU_SCHEMA}
 
 
 def _fixed(values: np.ndarray, n: int) -> pa.Array:
@@ -150,6 +183,22 @@ def keysteps_table(ep: Episode, frame_event_offsets: np.ndarray) -> pa.Table:
         ],
         schema=KEYSTEPS_SCHEMA,
     )
+
+
+def triggers_table(ep: Episode) -> pa.Table:
+    tr = ep.triggers
+    return pa.Table.from_arrays(
+        [pa.array(np.full(len(tr), ep.episode, np.int64)), pa.array(np.asarray(tr.t, np.int64)),
+         pa.array(np.asarray(tr.channel, np.int16)), pa.array(np.asarray(tr.polarity, np.int8))],
+        schema=TRIGGERS_SCHEMA)
+
+
+def imu_table(ep: Episode) -> pa.Table:
+    imu = ep.imu
+    return pa.Table.from_arrays(
+        [pa.array(np.full(len(imu), ep.episode, np.int64)), pa.array(np.asarray(imu.t, np.int64)),
+         _fixed(imu.accel, 3), _fixed(imu.gyro, 3), pa.array(np.asarray(imu.temperature, np.float32))],
+        schema=IMU_SCHEMA)
 
 
 def schema_to_json(schema: pa.Schema) -> dict:

@@ -9,10 +9,10 @@ import pyarrow.parquet as pq
 
 from echo_data.store import layout
 from echo_data.store.errors import DatasetError
-from echo_data.store.metadata import read_dataset_json
+from echo_data.store.metadata import has_rgb, read_dataset_json
 from echo_data.store.reader import Shard
 from echo_data.store.stages import HASH_ATTR, STAGE_ATTR
-from echo_data.store.tables import EPISODES_SCHEMA, KEYSTEPS_SCHEMA, STEPS_SCHEMA
+from echo_data.store.tables import EPISODES_SCHEMA, IMU_SCHEMA, KEYSTEPS_SCHEMA, STEPS_SCHEMA, TRIGGERS_SCHEMA
 
 
 @dataclass(frozen=True)
@@ -99,8 +99,12 @@ def _check_shard(shard: Shard, meta: dict):
     if steps is None or keysteps is None or episodes is None:
         return problems, None
     zroot = p / layout.ARRAYS_ZARR
-    names = (layout.RGB, layout.EVENTS_T, layout.EVENTS_X, layout.EVENTS_Y, layout.EVENTS_P, layout.FRAME_EVENT_OFFSETS)
+    rgb = has_rgb(meta)
+    names = ((layout.RGB,) if rgb else ()) + (layout.EVENTS_T, layout.EVENTS_X, layout.EVENTS_Y, layout.EVENTS_P,
+                                              layout.FRAME_EVENT_OFFSETS)
     absent = [n for n in names if not shard.has_array(n)]
+    if not rgb and shard.has_array(layout.RGB):
+        problems.append(Problem(zroot / layout.RGB, "an rgb array in a dataset whose frame_clock says it has no RGB"))
     if absent:
         problems.append(Problem(zroot, f"arrays missing: {absent}"))
         return problems, episodes
@@ -108,7 +112,7 @@ def _check_shard(shard: Shard, meta: dict):
     F, K = steps.num_rows, keysteps.num_rows
     H, W = meta["rgb_size"]
     He, We = meta["event_size"]
-    if a[layout.RGB].shape != (F, H, W, 3) or a[layout.RGB].dtype != np.uint8:
+    if rgb and (a[layout.RGB].shape != (F, H, W, 3) or a[layout.RGB].dtype != np.uint8):
         problems.append(Problem(zroot / layout.RGB, f"shape {a[layout.RGB].shape} {a[layout.RGB].dtype}, expected ({F}, {H}, {W}, 3) uint8"))
     dtypes = {layout.EVENTS_T: np.int64, layout.EVENTS_X: np.uint16, layout.EVENTS_Y: np.uint16, layout.EVENTS_P: np.int8,
               layout.FRAME_EVENT_OFFSETS: np.int64}
@@ -136,6 +140,7 @@ def _check_shard(shard: Shard, meta: dict):
     frame_t = steps.column("t_us").to_numpy()
     for row in episodes.to_pylist():
         problems += _check_episode(p, row, steps, keysteps, frame_t, offsets, t)
+    problems += _check_sidecars(shard, episodes, meta)
     problems += _check_stage_arrays(shard, meta, F, K)
     return problems, episodes
 
@@ -171,6 +176,35 @@ def _check_episode(p: Path, row: dict, steps, keysteps, frame_t, offsets, t) -> 
         out.append(Problem(kp, f"episode {eid}: keystep frames must start at 0 and increase strictly below {nf}"))
     elif not np.array_equal(ks.column("t_us").to_numpy(), ft[kf]):
         out.append(Problem(kp, f"episode {eid}: keystep t_us differ from their frames' t_us"))
+    return out
+
+
+def _check_sidecars(shard: Shard, episodes, meta: dict) -> list[Problem]:
+    """triggers.parquet / imu.parquet, where a shard has them: schema, episodes of this shard, times inside each
+    episode and sorted, trigger polarity +-1."""
+    out = []
+    durations = {r["episode"]: r["duration_us"] for r in episodes.to_pylist()}
+    for name, schema in ((layout.TRIGGERS_PARQUET, TRIGGERS_SCHEMA), (layout.IMU_PARQUET, IMU_SCHEMA)):
+        path = shard.path / name
+        if not path.is_file():
+            continue
+        table = _read_table(path, schema, out)
+        if table is None:
+            continue
+        ids = table.column("episode_id").to_numpy()
+        t = table.column("t_us").to_numpy()
+        stray = sorted(set(ids.tolist()) - set(durations))
+        if stray:
+            out.append(Problem(path, f"rows of episodes {stray} that are not in this shard"))
+            continue
+        for eid in np.unique(ids):
+            te = t[ids == eid]
+            if np.any(np.diff(te) < 0) or te.min() < 0 or te.max() >= durations[eid]:
+                out.append(Problem(path, f"episode {eid}: t_us must be sorted and inside [0, {durations[eid]})"))
+        if schema is TRIGGERS_SCHEMA and len(t):
+            pol = table.column("polarity").to_numpy()
+            if not np.all((pol == 1) | (pol == -1)):
+                out.append(Problem(path, "polarity values other than +1/-1"))
     return out
 
 

@@ -19,8 +19,8 @@ from echo_data.store import layout
 from echo_data.store.arrays import array_chunks, write_chunk
 from echo_data.store.episode import Episode
 from echo_data.store.errors import DatasetError
-from echo_data.store.metadata import atomic_write_text, new_dataset_meta, read_dataset_json
-from echo_data.store.tables import EPISODES_SCHEMA, keysteps_table, steps_table
+from echo_data.store.metadata import atomic_write_text, has_rgb, new_dataset_meta, read_dataset_json
+from echo_data.store.tables import EPISODES_SCHEMA, imu_table, keysteps_table, steps_table, triggers_table
 
 _TMP_PREFIX = ".tmp-"
 _TMP_NAME = re.compile(r"^\.tmp-shard-\d+-(?P<host>.+)-(?P<pid>\d+)$")
@@ -32,13 +32,16 @@ class DatasetWriter:
 
     Episode id e lives in shard e // episodes_per_shard. A shard directory exists only once it is complete, so a
     killed run leaves nothing half-written visible and a rerun writes exactly the shards still missing.
+    frame_clock: None for RGB frames, or {"source": "rate", "rate_hz": r} with rgb_size (0, 0) for a dataset
+    without RGB (no rgb array is written; see schemas/README.md).
     """
 
     def __init__(self, root: Path | str, config: dict, rgb_size: tuple[int, int], event_size: tuple[int, int],
-                 episodes_per_shard: int = 1):
+                 episodes_per_shard: int = 1, frame_clock: dict | None = None):
         self.root = Path(root)
         layout.shards_dir(self.root).mkdir(parents=True, exist_ok=True)
-        self.meta = self._create_or_check(new_dataset_meta(config, rgb_size, event_size, episodes_per_shard))
+        self.meta = self._create_or_check(new_dataset_meta(config, rgb_size, event_size, episodes_per_shard,
+                                                           frame_clock))
         self.episodes_per_shard = self.meta["episodes_per_shard"]
         self._remove_dead_temp_shards()
 
@@ -55,7 +58,8 @@ class DatasetWriter:
                 tmp.unlink()
         meta = read_dataset_json(self.root)
         keys = ("config_hash", "rgb_size", "event_size", "episodes_per_shard")
-        differ = [k for k in keys if meta[k] != wanted[k]]
+        differ = [k for k in keys if meta[k] != wanted[k]] + (
+            ["frame_clock"] if meta.get("frame_clock") != wanted.get("frame_clock") else [])
         if differ:
             changed = sorted(k for k in set(meta["config"]) | set(wanted["config"])
                              if meta["config"].get(k) != wanted["config"].get(k))
@@ -124,7 +128,8 @@ class DatasetWriter:
             faults = [pool.submit(_check_and_write_events, all_events, i * layout.EVENT_CHUNK, chunks, first_rows,
                                   event_size) for i, chunks in enumerate(event_chunks)]
             writes = [pool.submit(write_chunk, *job) for job in array_chunks(zarr_root, layout.RGB, rgb,
-                                                                              layout.RGB_CHUNK_FRAMES)]
+                                                                              layout.RGB_CHUNK_FRAMES)
+                      ] if has_rgb(self.meta) else []
             offsets = self._write_tables(path, episodes, events)
             writes += [pool.submit(write_chunk, *job) for job in array_chunks(
                 zarr_root, layout.FRAME_EVENT_OFFSETS, offsets, layout.EVENT_CHUNK)]
@@ -154,6 +159,11 @@ class DatasetWriter:
         pq.write_table(pa.concat_tables(steps), path / layout.STEPS_PARQUET)
         pq.write_table(pa.concat_tables(keysteps), path / layout.KEYSTEPS_PARQUET)
         pq.write_table(pa.Table.from_pylist(rows, schema=EPISODES_SCHEMA), path / layout.SHARD_EPISODES_PARQUET)
+        for name, table, recorded in ((layout.TRIGGERS_PARQUET, triggers_table, [ep.triggers for ep in episodes]),
+                                      (layout.IMU_PARQUET, imu_table, [ep.imu for ep in episodes])):
+            if any(r is not None for r in recorded):  # sidecar tables of recordings that have them
+                pq.write_table(pa.concat_tables([table(ep) for ep, r in zip(episodes, recorded) if r is not None]),
+                               path / name)
         shard_meta = {
             "format": layout.FORMAT_NAME, "version": layout.FORMAT_VERSION,
             "config_hash": self.meta["config_hash"], "episodes": [ep.episode for ep in episodes],

@@ -17,9 +17,10 @@ from cli.data import app
 from echo_data.io import msgdefs
 from echo_data.io.evt3 import WRAP_US, Evt3Encoder
 from echo_data.io.exporter import export_episode
-from echo_data.io.importer import ImportConfig, import_mcap
+from echo_data.io.importer import ImportConfig, import_recordings
 from echo_data.io.keysteps import peract_keysteps
 from echo_data.io.recording import TopicChoice
+from echo_data.io.sources import SUPPORTED
 from echo_data.store import Dataset, DatasetError, EventArrays
 from echo_data.store.synthetic import synthetic_dataset, synthetic_episode
 
@@ -69,8 +70,8 @@ def event_messages(kind: str, ev: EventArrays, width: int, height: int, rng):
         t, x, y, p = ev.t[a:b], ev.x[a:b], ev.y[a:b], ev.p[a:b]
         if kind.startswith("evt3"):
             sensor = t + SENSOR0_US
-            latency = 0 if seq == 3 else int(rng.integers(0, 2_000_000))  # ns after the last event
-            ns = int(host_ns(t[-1])) + latency
+            latency = 0 if seq == 3 else int(rng.integers(0, 2_000_000))  # ns after the packet's first event
+            ns = int(host_ns(t[0])) + latency  # the driver stamps a packet when its first buffer arrives
             words = encoder.encode(EventArrays(sensor, x, y, p))
             big = kind == "evt3-mixed-endian" and 100 <= seq < 130  # their chunks go message by message, the rest as runs
             yield ns, {"header": header(ns), "height": height, "width": width, "seq": seq, "time_base": 0,
@@ -166,7 +167,7 @@ def test_import_each_event_message_type_exactly(tmp_path, episode, kind):
     ep, events = episode
     chunk_size = 1 << 13 if kind == "evt3-mixed-endian" else 1 << 20  # many chunks, with and without big-endian
     (path,) = write_recording([tmp_path / f"{kind}.mcap"], ep, events, kind, chunk_size=chunk_size)
-    result = import_mcap([path], tmp_path / "ds", CONFIG, progress=False)
+    result = import_recordings([path], tmp_path / "ds", CONFIG, progress=False)
     assert result.episodes_written == [0]
     got = Dataset(tmp_path / "ds").episode(0)
     assert Dataset(tmp_path / "ds").event_size == (32, 48)
@@ -213,7 +214,7 @@ def test_chunk_compressions(tmp_path, episode, compression):
     (path,) = write_recording([tmp_path / "r.mcap"], ep, events, compression=chunked, chunk_size=1 << 14)
     if compression == "unchunked":
         path = without_chunks(path, tmp_path / "flat.mcap")
-    import_mcap([path], tmp_path / "ds", CONFIG, progress=False)
+    import_recordings([path], tmp_path / "ds", CONFIG, progress=False)
     got = Dataset(tmp_path / "ds").episode(0)
     assert_same_events(got.all_events(), ep.events)
     np.testing.assert_array_equal(got.rgb(), ep.rgb)
@@ -223,7 +224,7 @@ def test_chunk_compressions(tmp_path, episode, compression):
 def test_image_encodings(tmp_path, episode, image):
     ep, events = episode
     (path,) = write_recording([tmp_path / "r.mcap"], ep, events, image=image)
-    import_mcap([path], tmp_path / "ds", CONFIG, progress=False)
+    import_recordings([path], tmp_path / "ds", CONFIG, progress=False)
     rgb = Dataset(tmp_path / "ds").episode(0).rgb().astype(np.int16)
     want = np.repeat(ep.rgb[..., :1], 3, axis=3) if image == "mono8" else ep.rgb
     if image == "jpeg":
@@ -241,7 +242,7 @@ def test_evt3_recording_longer_than_the_time_wrap(tmp_path, episode):
     events = EventArrays(t, rng.integers(0, 48, 4000).astype(np.uint16), rng.integers(0, 32, 4000).astype(np.uint16),
                          rng.choice(np.array([-1, 1], np.int8), 4000))  # 19 s without a single event in the middle
     (path,) = write_recording([tmp_path / "long.mcap"], long_ep, events, joint_period_us=500_000)
-    import_mcap([path], tmp_path / "ds", CONFIG, progress=False)
+    import_recordings([path], tmp_path / "ds", CONFIG, progress=False)
     got = Dataset(tmp_path / "ds").episode(0)
     assert_same_events(got.all_events(), events)
     assert got.all_events().t[-1] + SENSOR0_US > 2 * WRAP_US
@@ -252,7 +253,7 @@ def test_export_import_round_trip(tmp_path):
     counts = export_episode(root, 1, tmp_path / "ep1.mcap", progress=False)
     src = Dataset(root).episode(1)
     assert counts["/wrist/image_raw"] == src.num_frames and counts["/keysteps"] == src.num_keysteps
-    import_mcap([tmp_path / "ep1.mcap"], tmp_path / "back", ImportConfig(gripper_joint="gripper"), progress=False)
+    import_recordings([tmp_path / "ep1.mcap"], tmp_path / "back", ImportConfig(gripper_joint="gripper"), progress=False)
     got = Dataset(tmp_path / "back").episode(0)
     assert_same_events(got.all_events(), src.all_events())
     np.testing.assert_array_equal(got.rgb(), src.rgb())
@@ -299,7 +300,7 @@ def test_truncated_recording_imports_what_is_readable(tmp_path, episode):
         cut = tmp_path / name
         cut.write_bytes(data[:size])
         out = tmp_path / f"ds_{name}"
-        result = import_mcap([cut], out, CONFIG, progress=False)
+        result = import_recordings([cut], out, CONFIG, progress=False)
         assert len(result.warnings) == 1 and f"{name} ends early" in result.warnings[0]
         report = json.loads((out / "imports" / "input-0000.json").read_text())["read"][0]
         assert report["bytes"] == size and 0 < report["bytes_lost"] < report["cut_record_bytes"] < 2 * (16 << 10)
@@ -315,7 +316,7 @@ def test_truncated_recording_imports_what_is_readable(tmp_path, episode):
     assert f"holding {(mid.message_end_time - mid.message_start_time) / 1e9:.3f} s of messages" in result.warnings[0]
     cut = tmp_path / "cut_between.mcap"
     cut.write_bytes(data[: mid.chunk_start_offset])
-    result = import_mcap([cut], tmp_path / "ds_between", CONFIG, progress=False)
+    result = import_recordings([cut], tmp_path / "ds_between", CONFIG, progress=False)
     assert "cut_between.mcap ends early (recorder killed?) between two records" in result.warnings[0]
     assert Dataset(tmp_path / "ds_between").episode(0).num_frames == Dataset(out).episode(0).num_frames
 
@@ -326,10 +327,10 @@ def test_split_bag_directory_and_split_topic(tmp_path, episode):
     bag.mkdir()
     write_recording([bag / "bag_0.mcap", bag / "bag_1.mcap"], ep, events, split_at_us=262_345,
                     markers_us=[0, 300_000])
-    import_mcap([bag], tmp_path / "one", CONFIG, progress=False)
+    import_recordings([bag], tmp_path / "one", CONFIG, progress=False)
     assert_same_events(Dataset(tmp_path / "one").episode(0).all_events(), ep.events)
     cfg = ImportConfig(gripper_joint="finger", topics=TopicChoice(split="/episode_start"))
-    result = import_mcap([bag], tmp_path / "two", cfg, progress=False)
+    result = import_recordings([bag], tmp_path / "two", cfg, progress=False)
     assert result.episodes_written == [0, 1]
     ds = Dataset(tmp_path / "two")
     first, second = ds.episode(0), ds.episode(1)
@@ -346,17 +347,17 @@ def test_rerun_resumes(tmp_path, episode):
     a, = write_recording([tmp_path / "a.mcap"], ep, events)
     b, = write_recording([tmp_path / "b.mcap"], ep, events, kind="dvs")
     out = tmp_path / "ds"
-    assert import_mcap([a, b], out, CONFIG, progress=False).episodes_written == [0, 1]
+    assert import_recordings([a, b], out, CONFIG, progress=False).episodes_written == [0, 1]
     shard = out / "shards" / "shard-00001"
     before = (shard / "steps.parquet").read_bytes()
     import shutil
 
     shutil.rmtree(shard)  # as if the run had died before writing it
-    again = import_mcap([a, b], out, CONFIG, progress=False)
+    again = import_recordings([a, b], out, CONFIG, progress=False)
     assert (again.episodes_written, again.episodes_skipped) == ([1], [0])
     assert (shard / "steps.parquet").read_bytes() == before
     with pytest.raises(DatasetError, match="inputs differ"):
-        import_mcap([b, a], out, CONFIG, progress=False)
+        import_recordings([b, a], out, CONFIG, progress=False)
 
 
 def test_errors_name_the_file_and_list_topics(tmp_path, episode):
@@ -364,14 +365,14 @@ def test_errors_name_the_file_and_list_topics(tmp_path, episode):
     (path,) = write_recording([tmp_path / "r.mcap"], ep, events)
     with pytest.raises(DatasetError, match=r"r\.mcap: no topic /nope; topics found: .*/dvs/events "
                                            r"\(event_camera_msgs/msg/EventPacket\)"):
-        import_mcap([path], tmp_path / "x", ImportConfig(topics=TopicChoice(events="/nope")), progress=False)
+        import_recordings([path], tmp_path / "x", ImportConfig(topics=TopicChoice(events="/nope")), progress=False)
     with pytest.raises(DatasetError, match=r"topic /tcp_pose is geometry_msgs/msg/PoseStamped, --events-topic needs"):
-        import_mcap([path], tmp_path / "x", ImportConfig(topics=TopicChoice(events="/tcp_pose")), progress=False)
+        import_recordings([path], tmp_path / "x", ImportConfig(topics=TopicChoice(events="/tcp_pose")), progress=False)
     with pytest.raises(DatasetError, match="no joint 'gripper'.*joints found: arm_0"):
-        import_mcap([path], tmp_path / "x", ImportConfig(gripper_joint="gripper"), progress=False)
+        import_recordings([path], tmp_path / "x", ImportConfig(gripper_joint="gripper"), progress=False)
     (two,) = write_recording([tmp_path / "two.mcap"], ep, events, extra_topics=[("/cam2/image", msgdefs.IMAGE)])
     with pytest.raises(DatasetError, match="several image topics: /cam/image .*, /cam2/image"):
-        import_mcap([two], tmp_path / "x", CONFIG, progress=False)
+        import_recordings([two], tmp_path / "x", CONFIG, progress=False)
     no_events = tmp_path / "no_events.mcap"
     with open(no_events, "wb") as f:
         writer = Writer(f)
@@ -385,8 +386,8 @@ def test_errors_name_the_file_and_list_topics(tmp_path, episode):
     (tmp_path / "notes.mcap").write_text("not a recording")
     res = runner.invoke(app, ["import-mcap", str(tmp_path / "notes.mcap"), "--out", str(tmp_path / "y")])
     assert res.exit_code == 1 and res.output.strip().splitlines()[-1] == (
-        f"error: {tmp_path / 'notes.mcap'}: not an MCAP file (its first bytes are not the MCAP magic) "
-        "(give a recording made with ros2 bag record -s mcap, or its folder)")
+        f"error: {tmp_path / 'notes.mcap'}: not a recording this import reads (it starts with 'not a record') "
+        f"(supported: {SUPPORTED})")
     res = runner.invoke(app, ["export-mcap", str(tmp_path / "x"), "--episode", "0", "--out", str(tmp_path / "a.bag")])
     assert res.exit_code == 2 and res.output.strip() == f"error: --out: {tmp_path / 'a.bag'}: use a .mcap file name"
     res = runner.invoke(app, ["import-mcap", str(no_events), "--out", str(tmp_path / "x"), "--keysteps", "k.json"])
@@ -398,14 +399,14 @@ def test_keysteps_from_a_file(tmp_path, episode):
     (path,) = write_recording([tmp_path / "r.mcap"], ep, events)
     spec = tmp_path / "keysteps.json"
     spec.write_text(json.dumps([4, 9]))
-    import_mcap([path], tmp_path / "ds", ImportConfig(keysteps=spec), progress=False)
+    import_recordings([path], tmp_path / "ds", ImportConfig(keysteps=spec), progress=False)
     ks = Dataset(tmp_path / "ds").episode(0).keysteps
     assert ks.column("frame").to_pylist() == [0, 4, 9]
     assert ks.column("segment_t0_us").to_pylist() == [0, 0, int(ep.t_us[4])]
     assert np.isnan(ks.column("gripper_command").to_numpy()).all()  # no --gripper-joint
     spec.write_text(json.dumps([4, 40]))
     with pytest.raises(DatasetError, match="keysteps.json: episode 0 has frames 0..11, keysteps name frame 40"):
-        import_mcap([path], tmp_path / "ds2", ImportConfig(keysteps=spec), progress=False)
+        import_recordings([path], tmp_path / "ds2", ImportConfig(keysteps=spec), progress=False)
 
 
 def test_events_out_of_order_are_sorted(tmp_path, episode):
@@ -416,7 +417,7 @@ def test_events_out_of_order_are_sorted(tmp_path, episode):
         order[a:b] = rng.permutation(order[a:b])
     shuffled = EventArrays(*(getattr(ep.events, k)[order] for k in "txyp"))
     write_recording([tmp_path / "r.mcap"], ep, shuffled, kind="dvs")
-    import_mcap([tmp_path / "r.mcap"], tmp_path / "ds", CONFIG, progress=False)
+    import_recordings([tmp_path / "r.mcap"], tmp_path / "ds", CONFIG, progress=False)
     got = Dataset(tmp_path / "ds").episode(0).all_events()
     np.testing.assert_array_equal(got.t, ep.events.t)
     key = lambda e: np.lexsort((e.p, e.x, e.y, e.t))  # noqa: E731
@@ -429,7 +430,7 @@ def test_events_out_of_order_are_sorted(tmp_path, episode):
 def test_missing_proprioception_is_nan(tmp_path, episode):
     ep, events = episode
     (path,) = write_recording([tmp_path / "r.mcap"], ep, events, proprio=False)
-    import_mcap([path], tmp_path / "ds", progress=False)
+    import_recordings([path], tmp_path / "ds", progress=False)
     got = Dataset(tmp_path / "ds").episode(0)
     assert got.steps.column("joints").to_pylist() == [[]] * ep.num_frames
     for column in ("eef_pos", "eef_quat", "gripper", "action"):
