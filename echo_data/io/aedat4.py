@@ -69,8 +69,8 @@ def read_aedat4(path: Path, on_bytes=lambda n: None) -> dict:
                 triggers.append(packet["triggers"])
         stats.complete = True
     except Exception as exc:  # noqa: BLE001 - a cut file: keep the packets before the damage
-        stats.error = f"{type(exc).__name__}: {exc}"
-    stats.bytes_read = size if stats.complete else 0
+        stats.error = f"the packet after the last one imported is damaged or cut ({exc})"
+    stats.bytes_read = size  # the decoder does not say where it stopped
     on_bytes(size)
     ev = np.concatenate(events) if events else np.zeros(0, np.dtype([("t", "<u8"), ("x", "<u2"), ("y", "<u2"), ("on", "?")]))
     arrays = EventArrays(ev["t"].astype(np.int64), ev["x"].astype(np.uint16), ev["y"].astype(np.uint16),

@@ -5,7 +5,8 @@ One clock: every stream is on the recording's clock (ROS: host time, header stam
 estimated sensor offset, see event_messages; .raw / .aedat4: the sensor's clock), floored to integer us, and t = 0
 is the episode's first frame. Per episode:
   rgb, t_us     the image stream (repeated stamps dropped); a recording without images takes the frame clock
-                --frame-rate HZ: ticks k / HZ (rounded to us) from its first event to its last, rgb (F, 0, 0, 3)
+                --frame-rate HZ: ticks k / HZ (rounded to us) from its first event or trigger to its last, rgb
+                (F, 0, 0, 3)
                 and dataset.json frame_clock {"source": "rate", "rate_hz": HZ} (schemas/README.md);
   events        exact us on that timeline, kept in [0, t_last + frame interval); those before the first frame,
                 after the end and off the sensor are dropped and counted;
@@ -188,7 +189,10 @@ def _frames(rec: Recording, cfg: ImportConfig, events_us: EventArrays, shift_us:
                            "import it event-only with --frame-rate HZ, or pair a video with --video FILE.mp4")
     if not len(events_us):
         raise DatasetError(where, "no events to put a frame clock on", "check the recording")
-    frame_us = frame_clock_us(int(events_us.t[0]) + shift_us, int(events_us.t[-1]) + shift_us, cfg.frame_rate)
+    triggers = rec.events.trigger_host_us()
+    first = min([int(events_us.t[0]) + shift_us] + ([int(triggers.min())] if len(triggers) else []))
+    last = max([int(events_us.t[-1]) + shift_us] + ([int(triggers.max())] if len(triggers) else []))
+    frame_us = frame_clock_us(first, last, cfg.frame_rate)
     return frame_us * 1000, np.zeros((len(frame_us), 0, 0, 3), np.uint8)
 
 
@@ -312,7 +316,8 @@ def loss_warning(report: dict) -> str | None:
     for r in lost:
         name = Path(r["file"]).name
         if r["bytes_lost"] == 0:
-            parts.append(f"{name} ends early (recorder killed?) between two records: what came later was never written")
+            where = f": {r['error']}" if r["error"] else " between two records"
+            parts.append(f"{name} ends early (recorder killed?){where}: what came later was never written")
             continue
         text = f"{name} ends early (recorder killed?): its last {r['bytes_lost'] / 1e3:.1f} kB"
         if r["bytes_lost"] < 4:
