@@ -78,7 +78,7 @@ def parse_header(buf, path: Path, sensor_size: tuple[int, int] | None = None) ->
     if evt not in ("3.0", "2.0"):
         what = f"encoding '{name or fields.get('evt') or 'none given'}'"
         raise DatasetError(path, f"a Prophesee RAW file in {what}, which is not supported",
-                           f"supported: {SUPPORTED}; convert it with metavision_file_to_hdf5 or record in EVT 3.0")
+                           f"supported: {SUPPORTED}; record in EVT 3.0 or EVT 2.0 (the camera's format setting)")
     width = height = 0
     if "width" in opts and "height" in opts:
         width, height = int(opts["width"]), int(opts["height"])
