@@ -70,6 +70,7 @@ def read_aedat4(path: Path, on_bytes=lambda n: None) -> dict:
         stats.complete = True
     except Exception as exc:  # noqa: BLE001 - a cut file: keep the packets before the damage
         stats.error = f"the packet after the last one imported is damaged or cut ({exc})"
+        stats.cut_record_kind = "AEDAT4 packet"
     stats.bytes_read = size  # the decoder does not say where it stopped
     on_bytes(size)
     ev = np.concatenate(events) if events else np.zeros(0, np.dtype([("t", "<u8"), ("x", "<u2"), ("y", "<u2"), ("on", "?")]))

@@ -315,9 +315,12 @@ def loss_warning(report: dict) -> str | None:
     parts = []
     for r in lost:
         name = Path(r["file"]).name
+        if r["bytes_lost"] == 0 and r["cut_record_kind"]:  # a decoder that does not say where it stopped
+            parts.append(f"{name} ends early (recorder killed?) in an {r['cut_record_kind']}: what came later could "
+                         "not be read")
+            continue
         if r["bytes_lost"] == 0:
-            where = f": {r['error']}" if r["error"] else " between two records"
-            parts.append(f"{name} ends early (recorder killed?){where}: what came later was never written")
+            parts.append(f"{name} ends early (recorder killed?) between two records: what came later was never written")
             continue
         text = f"{name} ends early (recorder killed?): its last {r['bytes_lost'] / 1e3:.1f} kB"
         if r["bytes_lost"] < 4:

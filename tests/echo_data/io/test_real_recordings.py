@@ -117,3 +117,9 @@ def test_aedat4_frames_imu_and_triggers(tmp_path):
     tr = ep.triggers()
     assert tr.t.tolist() == [t - t0 for t, _ in want["triggers"]]
     assert tr.polarity.tolist() == [1 if kind == 1 else -1 for _, kind in want["triggers"]]  # 1 rising, 2 falling
+
+
+def test_cut_aedat4_imports_its_readable_packets(tmp_path):
+    _, result, report = imported(tmp_path, "dvxplorer_cut.aedat4")
+    assert not report["read"][0]["complete"]
+    assert any("dvxplorer_cut.aedat4 ends early (recorder killed?) in an AEDAT4 packet" in w for w in result.warnings)
