@@ -15,7 +15,6 @@ from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
-import zarr
 
 ZARR_JSON = "zarr.json"
 GROUP_METADATA = {"attributes": {}, "zarr_format": 3, "node_type": "group"}
@@ -125,6 +124,8 @@ class RowArray:
         sep = encoding.get("configuration", {}).get("separator", "/" if encoding["name"] == "default" else ".")
         self._prefix = "c" + sep if encoding["name"] == "default" else ""
         raw = _is_raw(meta["codecs"], self.dtype) and self._chunk[1:] == self.shape[1:]
+        if not raw:
+            import zarr  # only for arrays re-encoded with compression (importing zarr costs ~0.4 s)
         self._zarr = None if raw else zarr.open_array(str(self.path), mode="r")
         tail = sep.join(["0"] * (len(self.shape) - 1))
         n_chunks = -(-self.shape[0] // self._chunk[0]) if self.shape else 0

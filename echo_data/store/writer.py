@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from echo_data.store import layout
@@ -252,6 +251,8 @@ def add_to_episodes_table(root: Path, shard: Path) -> None:
         new = pq.read_table(shard / layout.SHARD_EPISODES_PARQUET)
         if out.exists():
             old = pq.read_table(out)
+            import pyarrow.compute as pc  # imported when needed: it costs ~0.2 s
+
             old = old.filter(pc.invert(pc.is_in(old.column("shard"), value_set=pa.array([shard.name]))))
             new = pa.concat_tables([old, new])
         _write_table_atomic(new.sort_by("episode"), out)
