@@ -33,19 +33,26 @@ def _label(image: np.ndarray, text: str) -> np.ndarray:
     return out
 
 
+def _frame_or_blank(ep, f: int) -> np.ndarray:
+    """Frame f, or a gray panel of the event sensor's size in a dataset without RGB (a frame clock's tick)."""
+    if ep.dataset.has_rgb:
+        return ep.frame(f)
+    return np.full((*ep.dataset.event_size, 3), 128, np.uint8)
+
+
 def contact_sheet(ep, scale: int = 2, voxels: bool = False, external: np.ndarray | None = None) -> np.ndarray:
     """(rows*H*scale, (2 + bins)*W*scale, 3) uint8: one row per keystep, its RGB frame beside the events of its
     segment, with voxels the stored voxel bins of that keystep, and external (K, h, w, 3) views after them."""
     from echo_data.events import voxel_image
 
-    H, W = ep.dataset.rgb_size
+    H, W = ep.dataset.rgb_size if ep.dataset.has_rgb else ep.dataset.event_size
     He, We = ep.dataset.event_size
     volumes = ep.voxels() if voxels else None
     if voxels and ep.dataset.stage_record("voxelize")["params"].get("window") != "keystep":
         raise DatasetError(ep.dataset.root, "the stored voxels are per frame", "voxelize with --window keystep to view them per keystep")
     rows = []
     for i, row in enumerate(ep.keysteps.to_pylist()):
-        rgb = cv2.resize(ep.frame(row["frame"]), (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
+        rgb = cv2.resize(_frame_or_blank(ep, row["frame"]), (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
         events = ep.events(row["segment_t0_us"], row["segment_t1_us"])
         ev = cv2.resize(event_frame(events, He, We), (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
         panels = [_label(rgb, f"k{row['keystep']} f{row['frame']}"), _label(ev, f"{len(events)} ev")]
@@ -75,11 +82,11 @@ def external_views(ep, camera: str, size: int) -> np.ndarray:
 
 def episode_video(ep, out: Path, fps: float = 20.0, scale: int = 2) -> None:
     """Write an mp4: each frame's RGB beside the events since the previous frame."""
-    H, W = ep.dataset.rgb_size
+    H, W = ep.dataset.rgb_size if ep.dataset.has_rgb else ep.dataset.event_size
     He, We = ep.dataset.event_size
     writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (2 * W * scale, H * scale))
     for f in range(ep.num_frames):
-        rgb = cv2.resize(ep.frame(f), (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
+        rgb = cv2.resize(_frame_or_blank(ep, f), (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
         events = ep.frame_events(max(f - 1, 0), f) if f else EventArrays.empty()
         ev = cv2.resize(event_frame(events, He, We), (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
         writer.write(cv2.cvtColor(np.concatenate([rgb, ev], axis=1), cv2.COLOR_RGB2BGR))

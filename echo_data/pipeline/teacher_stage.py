@@ -150,6 +150,9 @@ def cache_teacher(root: Path | str, weights: str | Path | None, config: TeacherC
     if batch_size < 1:
         raise TeacherError("--batch-size", f"--batch-size must be >= 1, got {batch_size}")
     ds = Dataset(root)
+    if not ds.has_rgb:
+        raise DatasetError(ds.root, "the dataset has no RGB frames (an event-only import on a frame clock)",
+                           "the teacher needs the wrist RGB: import the recording with its images")
     if not any(shard.keysteps.num_rows for shard in ds.shards):
         raise DatasetError(ds.root, "has no keystep frames", "write episodes first (echo-data generate / import-mcap)")
     teacher = load_teacher(weights, device)

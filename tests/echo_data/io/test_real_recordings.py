@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from echo_data.io.importer import ImportConfig, import_recordings
-from echo_data.store import Dataset
+from echo_data.store import Dataset, DatasetError
 from echo_data.store.validate import validate_dataset
 
 FIXTURES = Path(__file__).resolve().parents[2] / "fixtures" / "recordings"
@@ -99,6 +99,14 @@ def test_event_only_dataset_has_a_frame_clock(tmp_path):
     vox = Dataset(ds.root).episode(0).voxels()
     assert vox.shape == (ep.num_keysteps, 6, *ds.event_size) and np.abs(vox).sum() > 0
     assert validate_dataset(ds.root) == []
+    from echo_data.viz import contact_sheet
+
+    sheet = contact_sheet(Dataset(ds.root).episode(0), scale=1)  # a gray panel where the RGB frame would be
+    assert sheet.shape[0] == ep.num_keysteps * ds.event_size[0] and (sheet == [230, 40, 40]).all(axis=2).any()
+    from echo_data.pipeline.teacher_stage import cache_teacher
+
+    with pytest.raises(DatasetError, match="no RGB frames"):
+        cache_teacher(ds.root, None, progress=False)
 
 
 def test_aedat4_frames_imu_and_triggers(tmp_path):
