@@ -4,6 +4,7 @@ Writes a synthetic recording (EVT3 EventPacket every 1 ms of sensor time as the 
 30 Hz rgb8 images, 100 Hz joint states), then times, in this process and on the same file:
   read    `mcap.reader.make_reader(f).iter_messages()` over every message (the bare read)
   import  `import_recordings` end to end: read, decode EVT3, images and joints, build the episode, write the shard
+  rosbags the event topic read by rosbags' AnyReader and decoded message by message
 and prints events/s, import / read and (import - read) / read -- what decoding and writing cost on top of the
 read, in units of the read -- for zstd-compressed and uncompressed chunks, with the import split into our part
 (read + decode on a worker thread + building the episode) and the store's DatasetWriter.write_shard. What an
@@ -94,6 +95,21 @@ def bare_read(path: Path) -> int:
     return n
 
 
+def rosbags_decode(path: Path) -> int:
+    """The event topic read by rosbags' reader and decoded message by message (the path a bag folder in mcap
+    storage would take through rosbags): the same events as ours."""
+    from rosbags.highlevel import AnyReader
+
+    from echo_data.io.event_messages import EventTopicDecoder
+
+    with AnyReader([path]) as reader:
+        connections = [c for c in reader.connections if c.msgtype == msgdefs.EVENT_PACKET]
+        decoder = EventTopicDecoder(msgdefs.EVENT_PACKET, connections[0].msgcount)
+        for _, log_time, data in reader.messages(connections=connections):
+            decoder.add(data, log_time)
+    return len(decoder.finish().events)
+
+
 def best(fn, repeats: int, out: Path | None = None) -> float:
     """Shortest of `repeats` calls of fn; `out` (what fn writes) is deleted after each call, outside the timing."""
     times = []
@@ -122,6 +138,7 @@ def main() -> None:
             path = work / f"rec-{compression.name.lower()}.mcap"
             write_recording(path, events, args.seconds, compression)
             read_s = best(lambda: bare_read(path), args.repeats)
+            rosbags_s = best(lambda: rosbags_decode(path), args.repeats)
             out = work / "ds"
 
             def run_decode():
@@ -138,7 +155,8 @@ def main() -> None:
                   f"bare mcap read {read_s:.3f} s ({mev / read_s:.0f} Mev/s) | import {import_s:.3f} s "
                   f"({mev / import_s:.1f} Mev/s) = read + decode {decode_s:.3f} s + store write {write_s:.3f} s | "
                   f"import / read = {import_s / read_s:.2f}x; decoding and writing beyond the read = "
-                  f"{(import_s - read_s) / read_s:.2f}x the read (target <= 2x)")
+                  f"{(import_s - read_s) / read_s:.2f}x the read (target <= 2x) | events read by rosbags and decoded "
+                  f"{rosbags_s:.3f} s: ours (read + decode {decode_s:.3f} s) {rosbags_s / decode_s:.1f}x faster")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
