@@ -14,6 +14,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from echo_data.io.evt3 import trigger_rows
 from echo_data.store.episode import EventArrays, TriggerArrays
 
 CD_OFF, CD_ON, TIME_HIGH, EXT_TRIGGER = 0x0, 0x1, 0x8, 0xA
@@ -110,8 +111,7 @@ class Evt2Decoder:
         trig = np.empty((3, len(words)), np.int64)
         n, m = _decode(words, self.width, self.height, self._state, out.t, out.x, out.y, out.p, trig)
         if m:
-            self._triggers.append(TriggerArrays(trig[0, :m].copy(), trig[1, :m].astype(np.int16),
-                                                np.where(trig[2, :m] > 0, 1, -1).astype(np.int8)))
+            self._triggers.append(trigger_rows(trig, m))
         return EventArrays(out.t[:n], out.x[:n], out.y[:n], out.p[:n])
 
     def triggers(self) -> TriggerArrays:

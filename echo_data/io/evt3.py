@@ -185,9 +185,7 @@ class Evt3Decoder:
     def triggers(self) -> TriggerArrays:
         """External triggers decoded so far: t in sensor us (epochs unwrapped), channel id, polarity +1 rising /
         -1 falling."""
-        m = self._num_triggers
-        return TriggerArrays(self._trig[0, :m].copy(), self._trig[1, :m].astype(np.int16),
-                             np.where(self._trig[2, :m] > 0, 1, -1).astype(np.int8))
+        return trigger_rows(self._trig, self._num_triggers)
 
     @property
     def skipped_words(self) -> int:
@@ -230,6 +228,11 @@ class Evt3Decoder:
                 self._trig = np.concatenate([self._trig, np.empty_like(self._trig)], axis=1)
             else:
                 out = _doubled(out, int(n))
+
+
+def trigger_rows(trig: np.ndarray, m: int) -> TriggerArrays:
+    """The first m triggers of a decoder's (3, T) int64 [t, channel, edge] rows."""
+    return TriggerArrays(trig[0, :m].copy(), trig[1, :m].astype(np.int16), np.where(trig[2, :m] > 0, 1, -1).astype(np.int8))
 
 
 def _doubled(events: EventArrays, rows: int) -> EventArrays:
