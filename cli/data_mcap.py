@@ -43,10 +43,10 @@ def register(app: typer.Typer) -> None:
                                                    help="frame clock for recordings without images (event-only)"),
         proprio: Optional[Path] = typer.Option(None, "--proprio", help="robot state table FILE.parquet|csv: t_us and "
                                                "joint_*/gripper/eef_* columns (schemas/README.md)"),
-        video: Optional[Path] = typer.Option(None, "--video", help="FILE.mp4 of the frames that go with a .raw "
-                                             "recording (DVSync APS)"),
-        video_times: Optional[Path] = typer.Option(None, "--video-times", help="FILE of the video's frame times, us on "
-                                                   "the events' clock, one per line (default: from the header)"),
+        video: Optional[list[Path]] = typer.Option(None, "--video", help="FILE.mp4 of the frames that go with a .raw "
+                                                   "recording (DVSync APS); once per .raw input, in order"),
+        video_times: Optional[list[Path]] = typer.Option(None, "--video-times", help="FILE of a video's frame times, "
+                                                         "us on the events' clock, one per line (default: the header)"),
         sensor_size: Optional[str] = typer.Option(None, "--sensor-size", metavar="WIDTHxHEIGHT",
                                                   help="sensor size of a .raw file whose header has none"),
     ) -> None:
@@ -64,9 +64,11 @@ def register(app: typer.Typer) -> None:
             _usage_error(f"--stamp-anchor: {stamp_anchor!r}; give first or last")
         if frame_rate is not None and not frame_rate > 0:
             _usage_error(f"--frame-rate: {frame_rate}; give a rate in Hz above 0")
-        for flag, path in (("--proprio", proprio), ("--video", video), ("--video-times", video_times)):
-            if path is not None and not path.is_file():
-                _usage_error(f"{flag}: no such file {path}")
+        for flag, paths in (("--proprio", [proprio] if proprio else []), ("--video", video or []),
+                            ("--video-times", video_times or [])):
+            for path in paths:
+                if not path.is_file():
+                    _usage_error(f"{flag}: no such file {path}")
         size = None
         if sensor_size is not None:
             parts = sensor_size.lower().split("x")
@@ -77,7 +79,7 @@ def register(app: typer.Typer) -> None:
             topics=TopicChoice(events_topic, image_topic, joints_topic, pose_topic, split_topic),
             gripper_joint=gripper_joint, gripper_closed_high=gripper_closed_high, task=task, instruction=instruction,
             ev=ev, keysteps=keystep_file, stamp_anchor=stamp_anchor, frame_rate=frame_rate, proprio=proprio,
-            raw=RawOptions(size, video, video_times))
+            raw=RawOptions(size, tuple(video or ()), tuple(video_times or ())))
         with user_errors():
             result = run_import(inputs, out, cfg)
         for warning in result.warnings:

@@ -78,8 +78,8 @@ class ImportConfig:
             "gripper_joint": self.gripper_joint, "gripper_closed_high": self.gripper_closed_high,
             "keysteps": keysteps, "peract": vars(self.rule), "stamp_anchor": self.stamp_anchor,
             "frame_rate_hz": self.frame_rate, "proprio": _file_id(self.proprio),
-            "sensor_size": self.raw.sensor_size, "video": _file_id(self.raw.video),
-            "video_times": _file_id(self.raw.video_times),
+            "sensor_size": self.raw.sensor_size, "video": [_file_id(v) for v in self.raw.video],
+            "video_times": [_file_id(v) for v in self.raw.video_times],
         }
 
 
@@ -366,6 +366,20 @@ def _writer(out: Path, config: dict, episodes: list[Episode], rec: Recording, cf
                          frame_clock=clock)
 
 
+def _raw_options(specs: list[SourceSpec], raw: RawOptions) -> list[RawOptions]:
+    """Per input: the sensor size, and the i-th --video / --video-times for the i-th .raw input."""
+    raws = [i for i, spec in enumerate(specs) if spec.kind == "raw"]
+    for flag, given in (("--video", raw.video), ("--video-times", raw.video_times)):
+        if given and len(given) != len(raws):
+            raise DatasetError(Path(given[0]), f"{len(given)} {flag} file(s) for {len(raws)} .raw recording(s)",
+                               f"give one {flag} per .raw input, in the same order")
+    out = [RawOptions(raw.sensor_size) for _ in specs]
+    for k, i in enumerate(raws):
+        out[i] = RawOptions(raw.sensor_size, raw.video[k] if raw.video else None,
+                            raw.video_times[k] if raw.video_times else None)
+    return out
+
+
 def import_recordings(inputs: list[Path], out: Path, cfg: ImportConfig = ImportConfig(), progress: bool = True
                       ) -> ImportResult:
     """Import recordings (files or bag folders, of any kind sources.py reads) into the dataset at `out`, one
@@ -376,6 +390,7 @@ def import_recordings(inputs: list[Path], out: Path, cfg: ImportConfig = ImportC
     start = time.perf_counter()
     inputs = [Path(p) for p in inputs]
     specs: list[SourceSpec] = [detect(p) for p in inputs]
+    options = _raw_options(specs, cfg.raw)
     config = cfg.dataset_config(inputs)
     proprio = None
     if cfg.proprio is not None:
@@ -400,7 +415,7 @@ def import_recordings(inputs: list[Path], out: Path, cfg: ImportConfig = ImportC
                     bar.update(sum(f.stat().st_size for f in spec.files))
                     continue
             bar.set_postfix_str(path.name)
-            rec = read_source(spec, cfg.topics, cfg.raw, cfg.stamp_anchor, bar.update)
+            rec = read_source(spec, cfg.topics, options[index], cfg.stamp_anchor, bar.update)
             single = len(inputs) == 1 and not len(rec.split_ns)
             episodes, report = build_episodes(rec, cfg, next_id, single, path, proprio, spec.kind)
             if writer is None:

@@ -94,11 +94,12 @@ def detect(path: Path) -> SourceSpec:
 
 @dataclass(frozen=True)
 class RawOptions:
-    """What a .raw or .aedat4 file does not say itself: the sensor size, the paired video and its frame times."""
+    """What a .raw file does not say itself: the sensor size, the paired video and its frame times. For a whole
+    import, video and video_times hold one file per .raw input, in input order; for one input, a file or None."""
 
     sensor_size: tuple[int, int] | None = None  # (width, height)
-    video: Path | None = None
-    video_times: Path | None = None
+    video: tuple[Path, ...] | Path | None = ()
+    video_times: tuple[Path, ...] | Path | None = ()
 
 
 def read_source(spec: SourceSpec, topics, options: RawOptions, stamp_anchor: str, on_bytes):
@@ -106,7 +107,7 @@ def read_source(spec: SourceSpec, topics, options: RawOptions, stamp_anchor: str
     from echo_data.io.recording import Recording, read_recording
 
     if spec.kind in ("mcap", "rosbag2", "ros1"):
-        if options.video is not None:
+        if options.video:
             raise DatasetError(spec.path, "--video pairs frames with a .raw recording; this is a ROS recording",
                                "its images come from its image topic")
         if spec.kind == "mcap" or spec.storage == "mcap":
@@ -121,7 +122,7 @@ def read_source(spec: SourceSpec, topics, options: RawOptions, stamp_anchor: str
     if spec.kind == "aedat4":
         from echo_data.io.aedat4 import read_aedat4
 
-        if options.video is not None:
+        if options.video:
             raise DatasetError(spec.path, "--video pairs frames with a .raw recording; AEDAT 4.0 holds its own",
                                "drop --video")
         out = read_aedat4(spec.path, on_bytes)
@@ -142,11 +143,11 @@ def read_source(spec: SourceSpec, topics, options: RawOptions, stamp_anchor: str
     frame_ns, rgb = np.zeros(0, np.int64), None
     details = {"header": header.fields, "evt": header.evt, "dvs_start_timestamp_us": header.dvs_start_us,
                "aps_start_timestamp_us": header.aps_start_us}
-    if options.video is not None:
+    if options.video:
         from echo_data.io.video import read_frame_times, read_video
 
         pts, rgb = read_video(options.video)
-        if options.video_times is not None:
+        if options.video_times:
             frame_us = read_frame_times(options.video_times, len(pts))
             details["frame_times"] = f"from {Path(options.video_times).name}"
         elif header.aps_start_us is not None:
@@ -159,7 +160,7 @@ def read_source(spec: SourceSpec, topics, options: RawOptions, stamp_anchor: str
 
         frame_ns, rgb, repeated = stack_frames(list(zip((frame_us * 1000).tolist(), rgb)), Path(options.video), "the video")
         details["video"] = {"file": str(options.video), "frames": len(pts), "repeated_times_dropped": repeated}
-    elif options.video_times is not None:
+    elif options.video_times:
         raise DatasetError(Path(options.video_times), "--video-times without --video", "give the video with --video")
     return Recording([spec.path], {}, {"events": "events", "image": "video" if rgb is not None else None},
                      frame_ns, rgb, events, None, None, np.zeros(0, np.int64), [stats], details=details)

@@ -85,7 +85,7 @@ def write_dvsync(tmp_path, aps_start: int | None = SENSOR0_US + 2000, cut_words:
 def test_dvsync_raw_with_its_video(tmp_path):
     raw, video, ev = write_dvsync(tmp_path)
     out = tmp_path / "ds"
-    import_recordings([raw], out, ImportConfig(raw=RawOptions(video=video)), progress=False)
+    import_recordings([raw], out, ImportConfig(raw=RawOptions(video=(video,))), progress=False)
     ep = Dataset(out).episode(0)
     np.testing.assert_array_equal(ep.t_us, np.arange(10) * 40_000)  # container times from the first frame
     assert np.abs(ep.rgb()[:, 20, 30, 0].astype(int) - (20 * np.arange(10) + 10)).max() <= 5  # mp4v is lossy
@@ -101,15 +101,15 @@ def test_dvsync_raw_with_its_video(tmp_path):
 def test_video_times_file_and_missing_start(tmp_path):
     raw, video, ev = write_dvsync(tmp_path, aps_start=None)
     with pytest.raises(DatasetError, match="no aps_start_timestamp.*--video-times"):
-        import_recordings([raw], tmp_path / "a", ImportConfig(raw=RawOptions(video=video)), progress=False)
+        import_recordings([raw], tmp_path / "a", ImportConfig(raw=RawOptions(video=(video,))), progress=False)
     times = tmp_path / "times.csv"
     times.write_text("frame,t_us\n" + "".join(f"{k},{SENSOR0_US + 1000 + 41_000 * k}\n" for k in range(10)))
-    import_recordings([raw], tmp_path / "b", ImportConfig(raw=RawOptions(video=video, video_times=times)),
+    import_recordings([raw], tmp_path / "b", ImportConfig(raw=RawOptions(video=(video,), video_times=(times,))),
                       progress=False)
     np.testing.assert_array_equal(Dataset(tmp_path / "b").episode(0).t_us, np.arange(10) * 41_000)
     times.write_text("1\n2\n")
     with pytest.raises(DatasetError, match="2 frame times for a video of 10 frames"):
-        import_recordings([raw], tmp_path / "c", ImportConfig(raw=RawOptions(video=video, video_times=times)),
+        import_recordings([raw], tmp_path / "c", ImportConfig(raw=RawOptions(video=(video,), video_times=(times,))),
                           progress=False)
 
 
@@ -130,7 +130,7 @@ def test_proprio_table(tmp_path):
         rows.append(f"{ti},{0.01 * ti % 7},{-k},{1.0 if ti < SENSOR0_US + 200_000 else 0.0},{ti % 3},0.5,0.25,0,0,0,1")
     table.write_text("\n".join(rows) + "\n")
     out = tmp_path / "ds"
-    import_recordings([raw], out, ImportConfig(proprio=table, raw=RawOptions(video=video)), progress=False)
+    import_recordings([raw], out, ImportConfig(proprio=table, raw=RawOptions(video=(video,))), progress=False)
     ep = Dataset(out).episode(0)
     frame_host = SENSOR0_US + 2000 + ep.t_us
     at = np.searchsorted(t, frame_host, side="right") - 1  # the last sample at or before each frame
@@ -140,7 +140,7 @@ def test_proprio_table(tmp_path):
     assert 5 in ep.keysteps.column("frame").to_pylist()  # the gripper closes between frames 4 and 5 (PerAct)
     table.write_text("time,joint_a\n1,2\n")
     with pytest.raises(DatasetError, match="robot.csv: no t_us column"):
-        import_recordings([raw], tmp_path / "x", ImportConfig(proprio=table, raw=RawOptions(video=video)), progress=False)
+        import_recordings([raw], tmp_path / "x", ImportConfig(proprio=table, raw=RawOptions(video=(video,))), progress=False)
 
 
 def test_export_reimports_with_its_labels(tmp_path):
@@ -203,3 +203,15 @@ def test_cli_import_and_its_alias(tmp_path):
     assert res.exit_code == 2 and res.output.strip() == "error: --stamp-anchor: 'middle'; give first or last"
     res = runner.invoke(app, ["import", str(raw), "--out", str(tmp_path / "d"), "--sensor-size", "64by48"])
     assert res.exit_code == 2 and "--sensor-size" in res.output
+    other = tmp_path / "other"
+    other.mkdir()
+    raw2, video2, ev2 = write_dvsync(other, aps_start=SENSOR0_US + 42_000)  # two recordings, each with its video
+    res = runner.invoke(app, ["import", str(raw), str(raw2), "--out", str(tmp_path / "e"), "--video", str(video),
+                              "--video", str(video2)])
+    assert res.exit_code == 0 and "imported 2 episodes, 20 frames" in res.output
+    first = SENSOR0_US + 42_000  # the second video's first frame
+    keep = (ev2.t >= first) & (ev2.t < first + 400_000)
+    assert_same_events(Dataset(tmp_path / "e").episode(1).all_events(),
+                       EventArrays(ev2.t[keep] - first, ev2.x[keep], ev2.y[keep], ev2.p[keep]))
+    res = runner.invoke(app, ["import", str(raw), str(raw2), "--out", str(tmp_path / "f"), "--video", str(video)])
+    assert res.exit_code == 1 and "1 --video file(s) for 2 .raw recording(s)" in res.output

@@ -83,7 +83,7 @@ def test_cut_raw_files_report_the_bytes_lost(tmp_path):
 
 
 def test_event_only_dataset_has_a_frame_clock(tmp_path):
-    ds, _, report = imported(tmp_path, "evt3_trigger", rate=50.0)
+    ds, _, report = imported(tmp_path, "libcaer_first20", rate=50.0)
     ep = ds.episode(0)
     assert ds.meta["frame_clock"] == {"source": "rate", "rate_hz": 50.0} and ds.meta["rgb_size"] == [0, 0]
     assert not ds.has_rgb and ep.rgb().shape == (ep.num_frames, 0, 0, 3)
