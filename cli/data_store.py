@@ -45,26 +45,39 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def view(root: Path = typer.Argument(..., help="dataset directory"),
              episode: int = typer.Option(0, "--episode", help="episode id"),
-             out: Path = typer.Option(Path("episode.png"), "--out", help="FILE.png (contact sheet) or FILE.mp4 (video)"),
-             scale: int = typer.Option(2, "--scale", min=1, max=8, help="pixel zoom"),
-             voxels: bool = typer.Option(False, "--voxels", help="add the stored voxel bins of each keystep"),
+             out: Path = typer.Option(Path("episode.png"), "--out",
+                                      help="FILE.png (contact sheet), FILE.mp4 (H.264 video) or FILE.rrd (rerun recording)"),
+             scale: int = typer.Option(2, "--scale", min=1, max=8, help="pixel zoom (png, mp4)"),
+             voxels: bool = typer.Option(False, "--voxels", help="add the stored voxel bins of each keystep (png)"),
              external: str = typer.Option(None, "--external", metavar="CAMERA",
                                           help="add an external sim camera's view (agentview, frontview, sideview, "
-                                               "birdview) at each keystep, by replaying the episode")) -> None:
-        """Contact sheet: the RGB frame at each keystep beside the keystep's events (red ON, blue OFF)."""
+                                               "birdview) at each keystep, by replaying the episode (png)")) -> None:
+        """An episode as a contact sheet (keystep frames beside their events), a video or a rerun recording."""
+        from echo_data.outputs import check_output_path
         from echo_data.store import Dataset
-        from echo_data.viz import contact_sheet, episode_video, external_views, write_png
 
-        if out.suffix.lower() not in (".png", ".mp4"):
-            raise typer.BadParameter(f"{out}: use a .png or .mp4 file name", param_hint="--out")
+        suffix = out.suffix.lower()
         with user_errors():
+            check_output_path(out, (".png", ".mp4", ".rrd"))
             ep = Dataset(root).episode(episode)
-            if out.suffix.lower() == ".mp4":
-                episode_video(ep, out, scale=scale)
+            if suffix == ".mp4":
+                from echo_data.viz import episode_video
+
+                frames = episode_video(ep, out, scale=scale)
+                what = f"H.264, {frames} frames"
+            elif suffix == ".rrd":
+                from echo_data.export.rerun_recording import write_recording
+
+                counts = write_recording(ep, out)
+                what = f"rerun recording: {counts['frames']} frames, {counts['events']} events in " \
+                       f"{counts['event_slices']} 1 ms slices, {counts['keysteps']} keysteps"
             else:
+                from echo_data.viz import contact_sheet, external_views, write_png
+
                 views = external_views(ep, external, 2 * ep.dataset.rgb_size[0] * scale) if external else None
                 write_png(contact_sheet(ep, scale=scale, voxels=voxels, external=views), out)
-        typer.echo(f"wrote {out} (episode {episode}, {ep.num_keysteps} keysteps, {ep.num_frames} frames)")
+                what = f"contact sheet: {ep.num_keysteps} keysteps"
+        typer.echo(f"wrote {out} (episode {episode}, {what})")
 
     @app.command()
     def reindex(root: Path = typer.Argument(..., help="dataset directory")) -> None:

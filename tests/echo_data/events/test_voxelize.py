@@ -1,4 +1,4 @@
-"""Signed voxel volumes: exact binning, invariants, polarity encodings, halving/clipping, time reversal, pictures."""
+"""Signed voxel volumes: exact binning, invariants, polarity encodings, halving/clipping, time reversal."""
 import numpy as np
 import pytest
 
@@ -8,10 +8,8 @@ from echo_data.events import (
     reverse,
     stored_to_volume,
     voxel_counts,
-    voxel_image,
     voxelize,
 )
-from echo_data.events.image import BACKGROUND_RGB, OFF_RGB, ON_RGB
 
 H, W, C = 12, 16, 6
 
@@ -183,18 +181,3 @@ def test_reverse_on_torch_tensors_matches_numpy():
     torch = pytest.importorskip("torch")
     v = np.random.default_rng(9).integers(-2, 3, (2, C, 4, 5)).astype(np.float32) / 2
     np.testing.assert_array_equal(reverse(torch.from_numpy(v)).numpy(), reverse(v))
-
-
-def test_voxel_image_layout_and_colours():
-    v = np.zeros((3, 2, 4), np.float32)
-    v[0, 0, 0] = 1.0
-    v[1, 1, 2] = -1.0
-    v[2, 0, 3] = 0.5
-    img = voxel_image(v)
-    assert img.shape == (2, 3 * 4, 3) and img.dtype == np.uint8
-    np.testing.assert_array_equal(img[0, 0], ON_RGB)
-    np.testing.assert_array_equal(img[1, 4 + 2], OFF_RGB)  # bin 1 starts at column W
-    np.testing.assert_array_equal(img[0, 8 + 3], np.round((BACKGROUND_RGB + ON_RGB) / 2))
-    untouched = np.ones((2, 12), bool)
-    untouched[0, 0] = untouched[1, 6] = untouched[0, 11] = False
-    assert (img[untouched] == 255).all()

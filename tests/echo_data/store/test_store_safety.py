@@ -15,6 +15,7 @@ from cli.data import app
 from echo_data.store import Dataset
 from echo_data.store.synthetic import synthetic_dataset
 from echo_data.store.validate import validate_dataset
+from echo_data.viz.panels import STRIP_HEIGHT
 
 WRITE = "from echo_data.store.synthetic import synthetic_dataset; synthetic_dataset({root!r}, num_episodes=5, seed=7, num_frames=120)"
 
@@ -103,7 +104,7 @@ def test_view_writes_contact_sheet_and_info_json(dataset, tmp_path):
 
     code, _ = _run("view", dataset, "--episode", 1, "--out", tmp_path / "sheet.png", "--scale", 1)
     image = cv2.imread(str(tmp_path / "sheet.png"))
-    assert code == 0 and image.shape == (5 * 64, 2 * 64, 3)
+    assert code == 0 and image.shape == (STRIP_HEIGHT + 5 * (64 + STRIP_HEIGHT), 2 * 64, 3)  # legend, 5 captioned rows
     code, lines = _run("info", dataset, "--json")
     summary = json.loads("\n".join(lines))
     assert code == 0 and summary["episodes"] == 2 and summary["groups"][0]["task"] == "synthetic"
