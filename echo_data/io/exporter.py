@@ -3,13 +3,20 @@
 Topics (schemas are ros2msg, messages CDR; header stamps = log times):
   /wrist/image_raw    sensor_msgs/msg/Image, rgb8: the wrist RGB frames
   /wrist/event_frame  foxglove_msgs/msg/RawImage, rgb8: the events of each frame interval [t_f, t_f+1) on white,
-                      red where ON events outnumber OFF, blue where OFF do; stamped at the interval's end. A
-                      Foxglove type, so the file keeps a single sensor_msgs image topic for import-mcap.
+                      red where ON events outnumber OFF, blue where OFF do, shaded by density (viz.colours);
+                      stamped at the interval's end. A Foxglove type, so the file keeps a single sensor_msgs image
+                      topic for import-mcap.
   /wrist/events       event_camera_msgs/msg/EventPacket, encoding evt3: the raw events, one packet per
                       `packet_us` of sensor time, stamped at the packet's last event
   /joint_states       sensor_msgs/msg/JointState: joint_1..joint_J (rad) and, where known, `gripper` (opening 0..1)
   /eef_pose           geometry_msgs/msg/PoseStamped (frame_id `base`), where the episode has poses
   /keysteps           rcl_interfaces/msg/Log, one INFO entry per keystep (Foxglove's Log panel lists them)
+  /tf                 tf2_msgs/msg/TFMessage per frame: base -> eef (the eef pose) and, for simulated episodes,
+                      eef -> wrist_camera (the Panda's camera mount), so Foxglove's 3D panel places the camera
+  /wrist/camera_info  sensor_msgs/msg/CameraInfo per frame (simulated episodes: the pinhole of the MuJoCo camera)
+Frames: `base` (robot base), `eef` (grip site between the fingertips), `wrist_camera` (optical: x right, y down,
+z forward), `event_camera` (the event frames and packets). Real recordings carry no camera mount or lens, so
+their export has base -> eef only and no CameraInfo.
 Clocks: frame time t (us from the episode start) is host time host_start_ns + 1000 t and sensor time
 sensor_start_us + t, so `import-mcap` of the file recovers every event's t exactly. Same episode, same bytes.
 """
@@ -25,11 +32,13 @@ import numpy as np
 from mcap_ros2.writer import Writer
 from tqdm import tqdm
 
-from echo_data.events.image import BACKGROUND_RGB, OFF_RGB, ON_RGB
+from echo_data.export.camera import camera_mount
 from echo_data.io import msgdefs
 from echo_data.io.evt3 import Evt3Encoder
+from echo_data.outputs import check_output_path, temporary_name
 from echo_data.store import Dataset, EpisodeReader
 from echo_data.store.episode import EventArrays
+from echo_data.viz.colours import event_frame
 
 IMAGE_TOPIC = "/wrist/image_raw"
 EVENT_FRAME_TOPIC = "/wrist/event_frame"
@@ -37,6 +46,8 @@ EVENTS_TOPIC = "/wrist/events"
 JOINTS_TOPIC = "/joint_states"
 POSE_TOPIC = "/eef_pose"
 KEYSTEPS_TOPIC = "/keysteps"
+TF_TOPIC = "/tf"
+CAMERA_INFO_TOPIC = "/wrist/camera_info"
 GRIPPER_JOINT = "gripper"
 _LOG_INFO = 20
 
@@ -56,11 +67,28 @@ def _header(ns: int, frame_id: str) -> dict:
     return {"stamp": _stamp(ns), "frame_id": frame_id}
 
 
-def event_frame(events: EventArrays, height: int, width: int) -> np.ndarray:
-    """(H, W, 3) uint8: white, ON_RGB where a pixel's ON events outnumber its OFF events, OFF_RGB where fewer."""
-    net = np.bincount(events.y.astype(np.int64) * width + events.x, weights=events.p, minlength=height * width)
-    rgb = np.where((net > 0)[:, None], ON_RGB, np.where((net < 0)[:, None], OFF_RGB, BACKGROUND_RGB))
-    return rgb.reshape(height, width, 3).astype(np.uint8)
+def _transform(ns: int, parent: str, child: str, pos, quat) -> dict:
+    return {"header": _header(ns, parent), "child_frame_id": child,
+            "transform": {"translation": dict(zip("xyz", map(float, pos))), "rotation": dict(zip("xyzw", map(float, quat)))}}
+
+
+def _camera_messages(ep: EpisodeReader, cfg: ExportConfig) -> Iterator[tuple[int, str, dict]]:
+    """/tf (base -> eef per frame with a pose, eef -> wrist_camera with a known mount) and /wrist/camera_info."""
+    mount = camera_mount(ep)
+    pos = np.asarray(ep.steps.column("eef_pos").to_pylist(), np.float64)
+    quat = np.asarray(ep.steps.column("eef_quat").to_pylist(), np.float64)
+    info = mount.camera_info(*ep.dataset.rgb_size) if mount else None
+    for f in range(ep.num_frames):
+        ns = cfg.host_start_ns + int(ep.t_us[f]) * 1000
+        transforms = []
+        if not (np.isnan(pos[f]).any() or np.isnan(quat[f]).any()):
+            transforms.append(_transform(ns, "base", "eef", pos[f], quat[f]))
+        if mount:
+            transforms.append(_transform(ns, "eef", "wrist_camera", mount.pos, mount.quat_xyzw))
+        if transforms:
+            yield ns, TF_TOPIC, {"transforms": transforms}
+        if info:
+            yield ns, CAMERA_INFO_TOPIC, {"header": _header(ns, "wrist_camera"), **info}
 
 
 def _frame_messages(ep: EpisodeReader, cfg: ExportConfig) -> Iterator[tuple[int, str, dict]]:
@@ -141,13 +169,14 @@ def export_episode(root: Path, episode: int, out: Path, cfg: ExportConfig = Expo
     Returns counts per topic.
     """
     ep = Dataset(root).episode(episode)
-    out = Path(out)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    counts = {t: 0 for t in (IMAGE_TOPIC, EVENT_FRAME_TOPIC, EVENTS_TOPIC, JOINTS_TOPIC, POSE_TOPIC, KEYSTEPS_TOPIC)}
+    out = check_output_path(out, (".mcap",))
+    tmp = temporary_name(out)
     types = {IMAGE_TOPIC: msgdefs.IMAGE, EVENT_FRAME_TOPIC: msgdefs.RAW_IMAGE, EVENTS_TOPIC: msgdefs.EVENT_PACKET,
-             JOINTS_TOPIC: msgdefs.JOINT_STATE, POSE_TOPIC: msgdefs.POSE_STAMPED, KEYSTEPS_TOPIC: msgdefs.LOG}
+             JOINTS_TOPIC: msgdefs.JOINT_STATE, POSE_TOPIC: msgdefs.POSE_STAMPED, KEYSTEPS_TOPIC: msgdefs.LOG,
+             TF_TOPIC: msgdefs.TF_MESSAGE, CAMERA_INFO_TOPIC: msgdefs.CAMERA_INFO}
+    counts = {t: 0 for t in types}
     streams = [s(ep, cfg) for s in (_frame_messages, _event_frame_messages, _packet_messages, _state_messages,
-                                    _keystep_messages)]
+                                    _keystep_messages, _camera_messages)]
     try:
         with open(tmp, "wb") as f:
             writer = Writer(f)

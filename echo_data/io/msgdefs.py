@@ -17,6 +17,8 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 RAW_IMAGE = "foxglove_msgs/msg/RawImage"
 LOG = "rcl_interfaces/msg/Log"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 
 EVENT_TYPES = (EVENT_PACKET, DVS_EVENT_ARRAY, PROPHESEE_EVENT_ARRAY)
 IMAGE_TYPES = (IMAGE, COMPRESSED_IMAGE)
@@ -58,6 +60,24 @@ _TEXTS = {
     "geometry_msgs/msg/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
     "geometry_msgs/msg/Pose": "Point position\nQuaternion orientation\n",
     POSE_STAMPED: "std_msgs/Header header\nPose pose\n",
+    "geometry_msgs/msg/Vector3": "float64 x\nfloat64 y\nfloat64 z\n",
+    "geometry_msgs/msg/Transform": "Vector3 translation\nQuaternion rotation\n",
+    "geometry_msgs/msg/TransformStamped": "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+    TF_MESSAGE: "geometry_msgs/TransformStamped[] transforms\n",
+    "sensor_msgs/msg/RegionOfInterest": "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n",
+    CAMERA_INFO: (
+        "std_msgs/Header header\n"
+        "uint32 height\n"
+        "uint32 width\n"
+        "string distortion_model\n"
+        "float64[] d\n"
+        "float64[9] k\n"
+        "float64[9] r\n"
+        "float64[12] p\n"
+        "uint32 binning_x\n"
+        "uint32 binning_y\n"
+        "RegionOfInterest roi\n"
+    ),
     RAW_IMAGE: (
         "builtin_interfaces/Time timestamp\n"
         "string frame_id\n"

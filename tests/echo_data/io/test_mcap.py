@@ -22,6 +22,7 @@ from echo_data.io.keysteps import peract_keysteps
 from echo_data.io.recording import TopicChoice
 from echo_data.store import Dataset, DatasetError, EventArrays
 from echo_data.store.synthetic import synthetic_dataset, synthetic_episode
+from echo_data.viz import event_frame
 
 HOST0_NS = 1_712_000_000_123_456_000  # host time of frame 0
 SENSOR0_US = WRAP_US - 300_000  # evt3 sensor clock at frame 0: the 24-bit time wraps 0.3 s into the recording
@@ -281,7 +282,9 @@ def test_event_frames_are_red_and_blue(tmp_path):
     ev = src.frame_events(0, 1)
     net = np.zeros((64, 64))
     np.add.at(net, (ev.y, ev.x), ev.p)
-    assert (img[net > 0] == [230, 40, 40]).all() and (img[net < 0] == [40, 80, 230]).all()
+    np.testing.assert_array_equal(img, event_frame(ev, 64, 64))
+    red, blue = img[..., 0].astype(int), img[..., 2].astype(int)
+    assert (red[net > 0] > blue[net > 0]).all() and (blue[net < 0] > red[net < 0]).all()
     assert (img[net == 0] == 255).all() and (net != 0).any()
     assert message.log_time == 1_700_000_000 * 10**9 + int(src.t_us[1]) * 1000
 
