@@ -10,8 +10,8 @@ Per frame f of an episode (F frames at the dataset's frame rate, 20 Hz for the s
   timestamp                 t_us / 1e6 s (float32), when the clock is regular (every frame within 0.1 ms of
                             f / fps, LeRobot's tolerance for video frames); otherwise f / fps, and t_us keeps the
                             measured times
-The raw events go to events/ (lerobot_format), with their t_us on the same clock; nothing of the store is lost
-but the keysteps, which the card describes how to get back (they are in the source dataset).
+The raw events go to events/ (lerobot_format), with their t_us on the same clock, and the episodes table keeps each
+episode's keystep frames (`echo/keystep_frames`) beside its source id, task, EV, seed and success.
 
 Written part by part: a part's data, video and events files are written under temporary names and renamed, and
 its episodes file is renamed last, so a killed export resumes after its last complete part. meta/ and the card
@@ -228,7 +228,8 @@ class _Part:
                "events/chunk_index": ids["chunk_index"], "events/file_index": ids["file_index"],
                "events/from_index": self.event_rows, "events/to_index": self.event_rows + len(events),
                "echo/episode": ep.episode, "echo/task": info["task"], "echo/ev": float(info["ev"]),
-               "echo/seed": int(info["seed"]), "echo/success": bool(info["success"]), "echo/source": info["source"]}
+               "echo/seed": int(info["seed"]), "echo/success": bool(info["success"]), "echo/source": info["source"],
+               "echo/keystep_frames": ep.keysteps.column("frame").to_pylist()}
         for feature, s in stats.items():
             for key, value in s.items():
                 row[f"stats/{feature}/{key}"] = np.asarray(value).tolist()

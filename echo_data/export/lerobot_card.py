@@ -49,7 +49,8 @@ Tasks: {'; '.join(tasks)}
 
 Raw events (not read by LeRobot): `{info['events_path']}`. {echo['events']}.
 The episodes table (`meta/episodes/`) also holds each episode's id in the source dataset (`echo/episode`), its
-task name, lighting (`echo/ev`), seed and success.
+task name, lighting (`echo/ev`), seed, success and keystep frames (`echo/keystep_frames`, the scripted
+demonstration's waypoints; the first is frame 0).
 
 ## Loading
 

@@ -33,6 +33,7 @@ from mcap_ros2.writer import Writer
 from tqdm import tqdm
 
 from echo_data.export.camera import camera_mount
+from echo_data.export.steps import EpisodeSteps
 from echo_data.io import msgdefs
 from echo_data.io.evt3 import Evt3Encoder
 from echo_data.outputs import check_output_path, temporary_name
@@ -75,8 +76,8 @@ def _transform(ns: int, parent: str, child: str, pos, quat) -> dict:
 def _camera_messages(ep: EpisodeReader, cfg: ExportConfig) -> Iterator[tuple[int, str, dict]]:
     """/tf (base -> eef per frame with a pose, eef -> wrist_camera with a known mount) and /wrist/camera_info."""
     mount = camera_mount(ep)
-    pos = np.asarray(ep.steps.column("eef_pos").to_pylist(), np.float64)
-    quat = np.asarray(ep.steps.column("eef_quat").to_pylist(), np.float64)
+    steps = EpisodeSteps.of(ep)
+    pos, quat = steps.eef_pos.astype(np.float64), steps.eef_quat.astype(np.float64)
     info = mount.camera_info(*ep.dataset.rgb_size) if mount else None
     for f in range(ep.num_frames):
         ns = cfg.host_start_ns + int(ep.t_us[f]) * 1000

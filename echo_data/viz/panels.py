@@ -64,8 +64,9 @@ def captioned(image: np.ndarray, text: str | list[str]) -> np.ndarray:
     return np.concatenate([image, text_strip(image.shape[1], text)], axis=0)
 
 
-def legend_strip(width: int, note: str = "") -> np.ndarray:
-    """(STRIP_HEIGHT, width, 3) uint8: a red swatch 'ON', a blue swatch 'OFF', then `note`."""
+def legend_strip(width: int, note: str | list[str] = "") -> np.ndarray:
+    """(STRIP_HEIGHT, width, 3) uint8: a red swatch 'ON', a blue swatch 'OFF', then `note` (of several notes,
+    longest first, the first that stays readable in the room left; none if none does)."""
     strip = text_strip(width, "")
     x, size = 3, STRIP_HEIGHT - 6
     scale = _MAX_FONT_SCALE
@@ -74,7 +75,8 @@ def legend_strip(width: int, note: str = "") -> np.ndarray:
         x += size + 3
         cv2.putText(strip, label, (x, STRIP_HEIGHT - 4), _FONT, scale, TEXT_RGB, 1, cv2.LINE_AA)
         x += cv2.getTextSize(label, _FONT, scale, 1)[0][0] + 8
-    if note and x < width - 6:
+    note = next((n for n in ([note] if isinstance(note, str) else note) if n and _fits(n, width - x)), "")
+    if note:
         cv2.putText(strip, note, (x, STRIP_HEIGHT - 4), _FONT, _fitted_scale(note, width - x), TEXT_RGB, 1, cv2.LINE_AA)
     return strip
 

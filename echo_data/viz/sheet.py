@@ -12,7 +12,7 @@ from echo_data.store.errors import DatasetError
 from echo_data.viz.colours import full_colour_count, net_polarity, shade, voxel_image
 from echo_data.viz.panels import captioned, event_caption, legend_strip, row, to_height
 
-LEGEND_NOTE = "shade: ON-OFF per pixel"
+LEGEND_NOTE = ["shade: ON-OFF per pixel", "shade: ON-OFF"]
 
 
 def event_panel(events: EventArrays, event_size: tuple[int, int], height: int) -> np.ndarray:

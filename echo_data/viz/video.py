@@ -12,7 +12,8 @@ from echo_data.viz.h264 import H264Config, H264Writer, even, pad_to
 from echo_data.viz.panels import captioned, legend_strip, row, to_height
 from echo_data.viz.sheet import event_panel
 
-VIDEO_LEGEND_NOTE = "events since the previous frame, shade: ON-OFF per pixel"
+VIDEO_LEGEND_NOTE = ["events since the previous frame, shade: ON-OFF per pixel", "events since the previous frame",
+                     "since the last frame"]
 
 
 def frame_rate(t_us: np.ndarray) -> float:
@@ -22,10 +23,11 @@ def frame_rate(t_us: np.ndarray) -> float:
     return 1e6 / float(np.median(np.diff(np.asarray(t_us, np.int64))))
 
 
-def frame_label(f: int, num_frames: int, t_us: int, keystep: int | None) -> str:
-    """'frame 12/135  0.600 s  keystep 3' (the keystep only on keystep frames)."""
-    text = f"frame {f}/{num_frames - 1}  {t_us / 1e6:.3f} s"
-    return text + (f"  keystep {keystep}" if keystep is not None else "")
+def frame_label(f: int, num_frames: int, t_us: int, keystep: int | None) -> list[str]:
+    """Captions of frame f, longest first: 'frame 12/135  0.600 s  keystep 3' (the keystep only on keystep
+    frames), then 'f12 0.600 s k3' for narrow panels."""
+    long = f"frame {f}/{num_frames - 1}  {t_us / 1e6:.3f} s" + (f"  keystep {keystep}" if keystep is not None else "")
+    return [long, f"f{f} {t_us / 1e6:.3f} s" + (f" k{keystep}" if keystep is not None else "")]
 
 
 def video_frame(ep, f: int, scale: int, keysteps: dict[int, int]) -> np.ndarray:

@@ -91,6 +91,7 @@ def test_video_frames_and_episode_offsets(source, export):
     for i, e in enumerate((0, 2)):
         row = episodes[i]
         assert row["echo/episode"] == e and row["length"] == FRAMES
+        assert row["echo/keystep_frames"] == Dataset(source).episode(e).keysteps.column("frame").to_pylist()
         assert row[f"videos/{fmt.WRIST}/from_timestamp"] == pytest.approx(i * FRAMES / 20)
         rgb = Dataset(source).episode(e).rgb()
         for f in range(FRAMES):
@@ -184,3 +185,22 @@ def test_cli_summary_and_one_line_errors(source, tmp_path):
         f"error: {source}: no episode 7 (episodes here: 0, 1, 2)"]
     result = runner.invoke(app, ["export-lerobot", str(source), "--out", str(tmp_path / "no" / "lr")])
     assert result.exit_code == 1 and "no such folder" in result.stderr
+
+
+def test_an_irregular_clock_gets_nominal_timestamps_and_keeps_t_us(tmp_path):
+    """Frames 0.3 ms off the 20 Hz grid are past LeRobot's 0.1 ms video tolerance: timestamp = frame / fps."""
+    import dataclasses
+
+    from echo_data.store.synthetic import synthetic_config, synthetic_episode
+    from echo_data.store.writer import DatasetWriter
+
+    ep = synthetic_episode(0, 2, num_frames=8, height=16, width=16, num_keysteps=2)
+    jitter = np.array([0, 300, -300, 0, 250, 0, -200, 0], np.int64)
+    writer = DatasetWriter(tmp_path / "ds", synthetic_config(2, 8, 16, 16, 2), rgb_size=(16, 16), event_size=(16, 16))
+    writer.write_shard([dataclasses.replace(ep, t_us=ep.t_us + jitter)])
+    writer.finish()
+    result = export_lerobot(tmp_path / "ds", tmp_path / "lr", progress=False)
+    assert result.timestamps.startswith("frame_index / fps")
+    data = data_table(tmp_path / "lr").to_pydict()
+    np.testing.assert_array_equal(data["timestamp"], (np.arange(8) / 20).astype(np.float32))
+    np.testing.assert_array_equal(data[fmt.T_US], ep.t_us + jitter)
