@@ -160,6 +160,10 @@ def test_a_killed_export_resumes_after_its_last_part(source, tmp_path, monkeypat
     assert info["total_episodes"] == 3
     last = pq.read_table(out / fmt.DATA_PATH.format(chunk_index=0, file_index=2)).to_pydict()
     assert last["index"] == list(range(2 * FRAMES, 3 * FRAMES)) and set(last["episode_index"]) == {2}
+    row = pq.read_table(out / fmt.EPISODES_PATH.format(chunk_index=0, file_index=2)).to_pylist()[0]
+    assert (row[f"videos/{fmt.WRIST}/file_index"], row[f"videos/{fmt.WRIST}/from_timestamp"]) == (2, 0.0)
+    with av.open(str(out / fmt.VIDEO_PATH.format(video_key=fmt.WRIST, chunk_index=0, file_index=2))) as c:
+        assert c.streams.video[0].frames == FRAMES
 
 
 def test_other_parameters_are_refused_unless_overwrite(source, tmp_path):

@@ -1,8 +1,6 @@
 """Small datasets for the drawing tests: a synthetic episode seen by an event sensor of another shape than the RGB."""
 from pathlib import Path
 
-import numpy as np
-
 from echo_data.store.episode import EventArrays
 from echo_data.store.synthetic import synthetic_config, synthetic_episode
 from echo_data.store.writer import DatasetWriter
