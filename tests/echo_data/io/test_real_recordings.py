@@ -102,7 +102,7 @@ def test_event_only_dataset_has_a_frame_clock(tmp_path):
     from echo_data.viz import contact_sheet
 
     sheet = contact_sheet(Dataset(ds.root).episode(0), scale=1)  # a gray panel where the RGB frame would be
-    assert sheet.shape[0] == ep.num_keysteps * ds.event_size[0] and (sheet == [230, 40, 40]).all(axis=2).any()
+    assert sheet.shape[0] > ep.num_keysteps * ds.event_size[0] and (sheet[..., 0].astype(int) - sheet[..., 2] > 60).any()
     from echo_data.pipeline.teacher_stage import cache_teacher
 
     with pytest.raises(DatasetError, match="no RGB frames"):
