@@ -109,7 +109,10 @@ class EchoEpisode:
 
     @cached_property
     def rgb(self) -> Rows:
-        """(F, H, W, 3) uint8 wrist frames, read on demand."""
+        """(F, H, W, 3) uint8 wrist frames, read on demand; (F, 0, 0, 3) for an event-only import (its frames are
+        ticks of a frame clock, dataset.json `frame_clock`)."""
+        if not self.reader.dataset.has_rgb:
+            return Rows(np.zeros((self.num_frames, 0, 0, 3), np.uint8), 0, self.num_frames)
         return Rows(self.reader.shard.array("rgb"), self.reader.info["frame_start"], self.num_frames)
 
     @property
@@ -135,6 +138,15 @@ class EchoEpisode:
         start = int(self.t_us[0]) if t0_us is None else int(t0_us)
         stop = np.iinfo(np.int64).max if t1_us is None else int(t1_us)
         return self.reader.events(start, stop)
+
+    def triggers(self):
+        """External trigger edges of an imported recording (t us, channel, polarity), or None where none were
+        recorded (schemas/README.md, "Triggers and IMU")."""
+        return self.reader.triggers()
+
+    def imu(self):
+        """IMU samples of an imported recording (t us, accel m/s^2, gyro rad/s, temperature), or None."""
+        return self.reader.imu()
 
     def volume(self, t0_us: int, t1_us: int, bins: int = VOXEL_BINS) -> np.ndarray:
         """(bins, He, We) float32 signed voxel volume of [t0_us, t1_us), values in [-1, 1], computed now."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 
 EVENT_PACKET = "event_camera_msgs/msg/EventPacket"
+LEGACY_EVENT_PACKET = "event_array_msgs/msg/EventArray"  # EventPacket's name before event_camera_msgs, same fields
 DVS_EVENT_ARRAY = "dvs_msgs/msg/EventArray"
 PROPHESEE_EVENT_ARRAY = "prophesee_event_msgs/msg/EventArray"
 IMAGE = "sensor_msgs/msg/Image"
@@ -17,8 +18,11 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 RAW_IMAGE = "foxglove_msgs/msg/RawImage"
 LOG = "rcl_interfaces/msg/Log"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 
-EVENT_TYPES = (EVENT_PACKET, DVS_EVENT_ARRAY, PROPHESEE_EVENT_ARRAY)
+PACKET_TYPES = (EVENT_PACKET, LEGACY_EVENT_PACKET)
+EVENT_TYPES = (EVENT_PACKET, LEGACY_EVENT_PACKET, DVS_EVENT_ARRAY, PROPHESEE_EVENT_ARRAY)
 IMAGE_TYPES = (IMAGE, COMPRESSED_IMAGE)
 
 _TIME = "int32 sec\nuint32 nanosec\n"
@@ -58,6 +62,24 @@ _TEXTS = {
     "geometry_msgs/msg/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
     "geometry_msgs/msg/Pose": "Point position\nQuaternion orientation\n",
     POSE_STAMPED: "std_msgs/Header header\nPose pose\n",
+    "geometry_msgs/msg/Vector3": "float64 x\nfloat64 y\nfloat64 z\n",
+    "geometry_msgs/msg/Transform": "Vector3 translation\nQuaternion rotation\n",
+    "geometry_msgs/msg/TransformStamped": "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+    TF_MESSAGE: "geometry_msgs/TransformStamped[] transforms\n",
+    "sensor_msgs/msg/RegionOfInterest": "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n",
+    CAMERA_INFO: (
+        "std_msgs/Header header\n"
+        "uint32 height\n"
+        "uint32 width\n"
+        "string distortion_model\n"
+        "float64[] d\n"
+        "float64[9] k\n"
+        "float64[9] r\n"
+        "float64[12] p\n"
+        "uint32 binning_x\n"
+        "uint32 binning_y\n"
+        "RegionOfInterest roi\n"
+    ),
     RAW_IMAGE: (
         "builtin_interfaces/Time timestamp\n"
         "string frame_id\n"
@@ -82,6 +104,8 @@ _TEXTS = {
         "uint32 line\n"
     ),
 }
+
+_TEXTS[LEGACY_EVENT_PACKET] = _TEXTS[EVENT_PACKET]
 
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
                "int64", "uint64", "string", "wstring"}
