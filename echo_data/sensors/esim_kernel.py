@@ -1,7 +1,8 @@
 """Compiled per-pixel update of the event simulator over one sample interval [t0, t1].
 
 Per pixel (docs/sensors.md gives the sources of each step):
-  1. u = log(log_eps + I) of the new sample (ESIM's log image).
+  1. u = log(log_eps + I) of the new sample (ESIM's log image), or with lin_log_dn > 0 v2e's lin-log of 255 I: linear
+     below lin_log_dn, log above.
   2. Photoreceptor: first-order low-pass y of u with time constant 1 / (2 pi cutoff s(I)), s(I) = (255 I + 20) / 275
      (v2e's intensity-dependent bandwidth). u is taken as linear between samples and the filter is integrated exactly
      for that input, so the result does not depend on how finely the interval is sampled.
@@ -13,7 +14,8 @@ Per pixel (docs/sensors.md gives the sources of each step):
   5. Crossings: between samples y and the reference are linear in time, so every crossing of +C_on / -C_off by
      d = y - reference gets its own interpolated timestamp, and each moves the reference by one threshold (ESIM).
   6. Refractory: an event closer than refractory_us to the pixel's previous emitted event is dropped, the reference
-     still moves (ESIM).
+     still moves (ESIM). With refractory_holds (v2e) the reference does not move over it: the pixel fires when its
+     window ends if it is still a threshold away from the reference, else later at the next crossing.
 """
 from __future__ import annotations
 
@@ -38,8 +40,75 @@ def bandwidth_scale(intensity):
 
 
 @numba.njit(cache=True, nogil=True)
-def advance_pixels(frame, t0_us, t1_us, log_eps, cutoff_hz, shot_noise_hz, refractory_us,
-                   c_on, c_off, leak_rate_hz, shot_on_weight, shot_off_weight, noise_key,
+def pixel_input(intensity, log_eps, lin_log_dn):
+    """What the pixel compares for linear intensity I: log(log_eps + I), or with lin_log_dn > 0 v2e's lin_log of
+    x = 255 I (x ln(knee) / knee up to the knee, ln x above: continuous at the knee)."""
+    if lin_log_dn > 0.0:
+        x = 255.0 * intensity
+        return x * (math.log(lin_log_dn) / lin_log_dn) if x <= lin_log_dn else math.log(x)
+    return math.log(log_eps + intensity)
+
+
+@numba.njit(cache=True, nogil=True)
+def input_image(frame, log_eps, lin_log_dn):
+    """(H, W) float64 pixel_input of an (H, W) linear intensity frame."""
+    out = np.empty(frame.shape, np.float64)
+    for i in range(frame.shape[0]):
+        for j in range(frame.shape[1]):
+            out[i, j] = pixel_input(np.float64(frame[i, j]), log_eps, lin_log_dn)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _held_crossings(d_start, d_end, s_start, s_end, c_up, c_down, t0_us, dt_us, refractory_us, last,
+                    ev_t, ev_x, ev_y, ev_p, n, x, y):
+    """v2e's refractory semantics on one segment where d = y - reference runs linearly from d_start to d_end:
+    an event fires at the first time, no sooner than refractory_us after the previous one, at which d is a
+    threshold (c_up above, c_down below) away from the reference; the reference then moves by that threshold.
+    Returns (reference shift, last event time, events counted)."""
+    shift = 0.0
+    span = s_end - s_start
+    slope = (d_end - d_start) / span if span > 0.0 else 0.0  # d per unit of s
+    if span <= 0.0:
+        d_start = d_end
+    t_start = t0_us + np.int64(math.floor(s_start * dt_us + 0.5))
+    t_end = t0_us + np.int64(math.floor(s_end * dt_us + 0.5))
+    while True:
+        t_allow = last + refractory_us
+        s = s_start
+        if t_allow > t_start:
+            if t_allow > t_end:
+                break
+            s = min(s_end, (t_allow - t0_us) / dt_us)
+        d = d_start + slope * (s - s_start) - shift
+        if d >= c_up:
+            polarity = 1
+        elif d <= -c_down:
+            polarity = -1
+        else:  # not past a threshold now: the next crossing in the direction d moves, if within the segment
+            if slope > 0.0:
+                level, polarity = c_up, 1
+            elif slope < 0.0:
+                level, polarity = -c_down, -1
+            else:
+                break
+            s = s_start + (level + shift - d_start) / slope
+            if s > s_end:
+                break
+        t = max(t0_us + np.int64(math.floor(s * dt_us + 0.5)), t_allow)
+        if t > t_end:
+            break
+        if n < ev_t.shape[0]:
+            ev_t[n], ev_x[n], ev_y[n], ev_p[n] = t, x, y, polarity
+        n += 1
+        last = t
+        shift += c_up if polarity > 0 else -c_down
+    return shift, last, n
+
+
+@numba.njit(cache=True, nogil=True)
+def advance_pixels(frame, t0_us, t1_us, log_eps, lin_log_dn, cutoff_hz, shot_noise_hz, refractory_us,
+                   refractory_holds, c_on, c_off, leak_rate_hz, shot_on_weight, shot_off_weight, noise_key,
                    log_in, log_lp, ref, last_t, new_log_in, new_log_lp, new_ref, new_last_t,
                    ev_t, ev_x, ev_y, ev_p):
     """Advance every pixel from t0_us to t1_us with the new sample `frame` (H, W) float32 linear intensity.
@@ -71,7 +140,7 @@ def advance_pixels(frame, t0_us, t1_us, log_eps, cutoff_hz, shot_noise_hz, refra
                 new_ref[i, j] = r
                 new_last_t[i, j] = last
                 continue
-            u1 = math.log(log_eps + intensity)
+            u1 = pixel_input(intensity, log_eps, lin_log_dn)
             scale = bandwidth_scale(intensity)
             if cutoff_hz > 0.0:
                 alpha = filter_rate * scale  # dt / tau
@@ -104,7 +173,10 @@ def advance_pixels(frame, t0_us, t1_us, log_eps, cutoff_hz, shot_noise_hz, refra
             d_start, d_end, s_start, s_end = y0 - r, y_noise - r + leak * s_noise, 0.0, s_noise
             for segment in range(2):
                 polarity, k = 1, 0
-                if d_end != d_start:
+                if refractory_holds:
+                    shift, last, n = _held_crossings(d_start, d_end, s_start, s_end, c_on[i, j], c_off[i, j], t0_us,
+                                                     dt_us, refractory_us, last, ev_t, ev_x, ev_y, ev_p, n, j, i)
+                elif d_end != d_start:
                     if d_end > d_start:
                         c, a, b = c_on[i, j], d_start, d_end
                     else:

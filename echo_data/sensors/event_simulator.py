@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from echo_data.sensors.counter_rng import derive_key
-from echo_data.sensors.esim_kernel import NEVER_US, advance_pixels
+from echo_data.sensors.esim_kernel import NEVER_US, advance_pixels, input_image
 from echo_data.sensors.event_config import EventConfig
 
 MIN_THRESHOLD = 0.01  # v2e clamps mismatched thresholds here so no pixel fires on rounding noise
@@ -76,8 +76,8 @@ class EventSimulator:
 
     @property
     def log_frame(self) -> np.ndarray:
-        """(H, W) float64 log(log_eps + I) of the last sample, what AdaptiveSampler compares. The array is never
-        modified later, so holding on to it across steps is safe."""
+        """(H, W) float64 pixel input (log(log_eps + I), or lin-log) of the last sample, what AdaptiveSampler
+        compares. The array is never modified later, so holding on to it across steps is safe."""
         if self._state is None:
             raise RuntimeError("EventSimulator.log_frame: call reset(frame, t_us) first")
         return self._state[0]
@@ -94,7 +94,7 @@ class EventSimulator:
         frame = self._check_frame(frame, "reset")
         if not (np.isfinite(frame).all() and (frame >= 0).all()):
             raise ValueError("EventSimulator.reset: frame has negative or non-finite intensities; pass linear light >= 0")
-        log_in = np.log(self.config.log_eps + frame.astype(np.float64))
+        log_in = input_image(frame, self.config.log_eps, self.config.lin_log_dn)
         self._state = (log_in, log_in.copy(), log_in.copy(), np.full(frame.shape, NEVER_US, np.int64))
         self._t_us = int(t_us)
         self._resets += 1
@@ -117,9 +117,9 @@ class EventSimulator:
         new_state = (np.empty_like(self._state[0]), np.empty_like(self._state[1]), np.empty_like(self._state[2]),
                      np.empty_like(self._state[3]))
         while True:
-            n, invalid = advance_pixels(frame, self._t_us, t_us, cfg.log_eps, cfg.cutoff_hz, cfg.shot_noise_hz,
-                                        cfg.refractory_us, self._c_on, self._c_off, self._leak_rate,
-                                        self._shot_on_weight, self._shot_off_weight, key, *self._state, *new_state,
+            n, invalid = advance_pixels(frame, self._t_us, t_us, cfg.log_eps, cfg.lin_log_dn, cfg.cutoff_hz,
+                                        cfg.shot_noise_hz, cfg.refractory_us, bool(cfg.refractory_holds), self._c_on,
+                                        self._c_off, self._leak_rate, self._shot_on_weight, self._shot_off_weight, key, *self._state, *new_state,
                                         *self._buffers)
             if invalid:
                 raise ValueError(f"EventSimulator.step: {invalid} pixels have negative or non-finite intensity; "

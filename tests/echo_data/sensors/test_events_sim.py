@@ -10,7 +10,7 @@ import pytest
 
 from echo_data.sensors import EventConfig, EventSimulator, apply_exposure
 from echo_data.sensors.counter_rng import derive_key, mix64, uniform
-from echo_data.sensors.esim_kernel import SHOT_NOISE_BRIGHT_FACTOR
+from echo_data.sensors.esim_kernel import SHOT_NOISE_BRIGHT_FACTOR, pixel_input
 from echo_data.sensors.reference import ReferenceEsim
 
 IDEAL = EventConfig.preset("ideal")
@@ -224,6 +224,54 @@ def test_refractory_drops_events_but_the_reference_keeps_moving():
     assert list(t[p == -1]) == refractory(falls)
 
 
+def test_held_refractory_delays_crossings_without_losing_them():
+    """v2e's rule: a crossing inside the refractory window leaves the reference alone, so the pixel fires when the
+    window ends (still a threshold away), one event per window, until it has caught up with every crossing."""
+    config = dataclasses.replace(IDEAL, refractory_us=300, refractory_holds=True)
+    times = [0, 1_000, 5_000, 6_000, 10_000]
+    frames = [np.full((1, 1), 0.02 * math.exp(v) - EPS, np.float32) for v in (0.0, 2.05, 2.05, -0.05, -0.05)]
+    t, _, _, p = concat(run(EventSimulator(1, 1, config), frames, times))
+    level = [math.log(EPS + float(f[0, 0])) - math.log(EPS + float(frames[0][0, 0])) for f in frames]
+    first_rise = math.floor(0.2 / level[1] * 1000 + 0.5)
+    # the reference sits 10 thresholds up before the fall; the first OFF crossing is 0.2 below it
+    first_fall = 5000 + math.floor((level[2] - 9 * 0.2) / (level[2] - level[3]) * 1000 + 0.5)
+    assert list(t[p == 1]) == [first_rise + 300 * k for k in range(10)]  # all 10 crossings, 300 us apart
+    assert list(t[p == -1]) == [first_fall + 300 * k for k in range(10)]
+
+
+def test_held_refractory_fires_nothing_once_the_signal_returns():
+    """A crossing held past its window is not owed if the signal has come back below the threshold by then."""
+    config = dataclasses.replace(IDEAL, refractory_us=2_000, refractory_holds=True)
+    frames = [np.full((1, 1), 0.1 * math.exp(v) - EPS, np.float32) for v in (0.0, 0.5, 0.1, 0.1)]
+    t, _, _, p = concat(run(EventSimulator(1, 1, config), frames, [0, 1_000, 2_000, 9_000]))
+    # rises 0.5 in 1 ms (crossings at 400 and 800 us), back down to 0.1 by 2 ms: only the first fires; when the
+    # window ends at 2400 us the pixel is 0.1 - 0.2 from its reference, so neither the second ON nor an OFF is due
+    assert list(t) == [400] and list(p) == [1]
+
+
+def test_lin_log_input_is_v2es_linear_below_the_knee():
+    knee = 20.0
+    assert pixel_input(knee / 255, EPS, knee) == pytest.approx(math.log(knee))  # continuous at the knee
+    assert pixel_input(80 / 255, EPS, knee) == pytest.approx(math.log(80))
+    assert pixel_input(5 / 255, EPS, knee) == pytest.approx(5 * math.log(knee) / knee)
+    assert pixel_input(0.5, EPS, 0.0) == math.log(EPS + 0.5)
+    # a linear ramp from 0 to the knee in 1 s: lin-log rises ln(20) = 3.0 linearly, 14 ON events evenly spaced
+    config = dataclasses.replace(IDEAL, lin_log_dn=knee)
+    frames = [np.zeros((1, 1), np.float32), np.full((1, 1), knee / 255, np.float32)]
+    t, _, _, p = concat(run(EventSimulator(1, 1, config), frames, [0, 1_000_000]))
+    c = config.c_pos
+    assert list(t) == [math.floor(k * c / math.log(knee) * 1e6 + 0.5) for k in range(1, 15)] and (p == 1).all()
+    # 8 -> 16 DN, then the same at 1/16 of the light: the linear segment sees 1/16 of the change, a log pixel the
+    # same ratio (compressed by log_eps)
+    bright = [np.full((1, 1), dn / 255, np.float32) for dn in (8, 16)]
+    dark = [f / np.float32(16) for f in bright]
+    counts = [len(concat(run(EventSimulator(1, 1, cfg), f, [0, 1_000]))[0])
+              for cfg, f in ((config, bright), (config, dark), (IDEAL, dark))]
+    slope = math.log(knee) / knee
+    assert counts == [math.floor(8 * slope / c), math.floor(0.5 * slope / c),
+                      math.floor(math.log((EPS + 1 / 255) / (EPS + 0.5 / 255)) / c)] == [5, 0, 2]
+
+
 def test_compiled_kernel_matches_plain_esim_transcription():
     config = EventConfig(sigma_mismatch=0.03, refractory_us=300, cutoff_hz=0.0, shot_noise_hz=0.0, leak_hz=0.0,
                          seed=11)
@@ -316,8 +364,8 @@ def test_log_frame_snapshots_survive_later_steps():
 # --- configuration ------------------------------------------------------------------------------------------------
 
 def test_presets_carry_their_sources_values():
-    ideal, default, noisy = (EventConfig.preset(n) for n in ("ideal", "default", "noisy"))
-    assert EventConfig.PRESETS == ("ideal", "default", "noisy") and default == EventConfig()
+    ideal, default, v2e, noisy = (EventConfig.preset(n) for n in ("ideal", "default", "v2e", "noisy"))
+    assert EventConfig.PRESETS == ("ideal", "default", "v2e", "noisy") and default == EventConfig()
     assert (ideal.sigma_mismatch, ideal.refractory_us, ideal.cutoff_hz, ideal.shot_noise_hz, ideal.leak_hz) == \
         (0.0, 0, 0.0, 0.0, 0.0)
     # v2e EventEmulator.set_dvs_params('noisy')
@@ -326,11 +374,15 @@ def test_presets_carry_their_sources_values():
     # v2e's command-line defaults
     assert (default.sigma_mismatch, default.cutoff_hz, default.leak_hz, default.shot_noise_hz,
             default.refractory_us) == (0.03, 300.0, 0.01, 0.001, 500)
+    # ... as v2e's EventEmulator runs them; default keeps ESIM's log pixel and refractory rule
+    assert v2e == dataclasses.replace(default, refractory_holds=True, lin_log_dn=20.0)
+    assert not (ideal.refractory_holds or default.refractory_holds or noisy.refractory_holds)
+    assert ideal.lin_log_dn == default.lin_log_dn == noisy.lin_log_dn == 0.0
     record = json.loads(json.dumps(dataclasses.asdict(noisy)))
-    assert set(record) == {"c_pos", "c_neg", "sigma_mismatch", "refractory_us", "log_eps", "cutoff_hz",
-                           "shot_noise_hz", "leak_hz", "seed"}
+    assert set(record) == {"c_pos", "c_neg", "sigma_mismatch", "refractory_us", "refractory_holds", "log_eps",
+                           "lin_log_dn", "cutoff_hz", "shot_noise_hz", "leak_hz", "seed"}
     assert EventConfig(**record) == noisy
-    with pytest.raises(ValueError, match="ideal, default, noisy"):
+    with pytest.raises(ValueError, match="ideal, default, v2e, noisy"):
         EventConfig.preset("clean")
     with pytest.raises(ValueError, match="c_neg"):
         EventConfig(c_neg=0.0)
