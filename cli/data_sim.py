@@ -26,7 +26,11 @@ def register(app: typer.Typer) -> None:
         workers: int = typer.Option(1, "--workers", help="local worker processes"),
         resolution: int = typer.Option(128, "--resolution", help="wrist camera and event sensor size, 32..256 px"),
         ev: float = typer.Option(0.0, "--ev", help="exposure shift in stops (paper: 0 and -4)"),
-        event_preset: str = typer.Option("default", "--event-preset", help="event camera model: ideal|default|noisy"),
+        event_preset: str = typer.Option("default", "--event-preset",
+                                         help="event camera model: ideal|default|v2e|noisy"),
+        sampling: str = typer.Option("floor13", "--sampling",
+                                     help="sub-frame renders for the events: "
+                                          "dense|esim|floor2|floor5|floor10|floor13|floor25 (docs/sensors.md)"),
         num_shards: int = typer.Option(1, "--num-shards", help="split the episode range over this many machines"),
         shard_index: int = typer.Option(0, "--shard-index", help="which part of the split this machine records"),
     ) -> None:
@@ -36,7 +40,7 @@ def register(app: typer.Typer) -> None:
 
         try:
             config = GenerateConfig(task=task, episodes=episodes, seed=seed, resolution=resolution,
-                                    sensors=SensorSetup.from_preset(ev, event_preset))
+                                    sensors=SensorSetup.from_preset(ev, event_preset, sampling))
             scale = ScaleOut(workers=workers, num_shards=num_shards, shard_index=shard_index)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from None

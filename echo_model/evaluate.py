@@ -87,7 +87,8 @@ class PolicyRun:
         if sensor is None:
             return SensorSetup.from_preset(ev, "default")
         return SensorSetup(ev=float(ev), event_preset=sensor["event_preset"], event=EventConfig(**sensor["event"]),
-                           camera=CameraConfig(**sensor["camera"]), sampler=AdaptiveSampler(**sensor["sampler"]))
+                           camera=CameraConfig(**sensor["camera"]), sampling=sensor.get("sampling", "esim"),
+                           sampler=AdaptiveSampler(**sensor["sampler"]))
 
     def step_budget(self, task: str, default: int) -> int:
         frames = [int(n) for ds in self.datasets if ds.meta["config"].get("task") == task

@@ -7,9 +7,11 @@ attempt's seed and counted, never stored. One episode per shard, so a rerun resu
 from __future__ import annotations
 
 import multiprocessing
+import queue
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -70,7 +72,7 @@ class GenerateConfig:
                 "ranges": {name: asdict(r) for name, r in task.ranges.items()},
             },
             "sensor": {"event_preset": s.event_preset, "event": asdict(s.event), "camera": asdict(s.camera),
-                       "sampler": asdict(s.sampler)},
+                       "sampling": s.sampling, "sampler": asdict(s.sampler)},
         }
 
 
@@ -124,12 +126,39 @@ class EpisodeOutcome:
     samples: int = 0
 
 
+# (frames, renders, events) recorded since the last report, in any attempt
+ProgressReport = Callable[[int, int, int], None]
+PROGRESS_EVERY_FRAMES = 20
+
+
+class _Reporting:
+    """A SubframeSink passing everything to `sensors` and reporting its progress every PROGRESS_EVERY_FRAMES frames."""
+
+    def __init__(self, sensors: WristSensors, report: ProgressReport):
+        self.sensors, self.report = sensors, report
+        self._reported = (0, 0, 0)
+
+    def wants(self, t_us: int) -> bool:
+        return self.sensors.wants(t_us)
+
+    def sample(self, image: np.ndarray, t_us: int, is_frame: bool) -> None:
+        self.sensors.sample(image, t_us, is_frame)
+        if is_frame and len(self.sensors.frames) % PROGRESS_EVERY_FRAMES == 0:
+            self.flush()
+
+    def flush(self) -> None:
+        now = (len(self.sensors.frames), self.sensors.num_samples, self.sensors.num_events)
+        self.report(*(a - b for a, b in zip(now, self._reported)))
+        self._reported = now
+
+
 class EpisodeRecorder:
     """Records episodes of one task in this process (one robosuite environment, reused across episodes)."""
 
-    def __init__(self, config: GenerateConfig):
+    def __init__(self, config: GenerateConfig, report: ProgressReport | None = None):
         self.config = config
         self.env = WristEnv(make_task(config.task), resolution=config.resolution)
+        self.report = report
 
     def record(self, episode: int) -> tuple[Episode | None, EpisodeOutcome]:
         """Run attempts until a scripted demo succeeds; (None, outcome) if all `max_attempts` failed."""
@@ -137,7 +166,10 @@ class EpisodeRecorder:
         for attempt in range(cfg.max_attempts):
             seed = demo_seed(cfg.seed, episode, attempt)
             sensors = WristSensors(cfg.sensors, cfg.resolution, SUBSTEP_US, seed)
-            demo = run_demo(self.env, seed, sensors, max_frames=cfg.max_frames)
+            sink = sensors if self.report is None else _Reporting(sensors, self.report)
+            demo = run_demo(self.env, seed, sink, max_frames=cfg.max_frames, target_share=False)
+            if sink is not sensors:
+                sink.flush()
             if demo.success:
                 ep = _episode(demo, sensors, episode, self.env.task.instruction, cfg.sensors.ev, attempt + 1)
                 return ep, EpisodeOutcome(episode, attempt + 1, True, ep.num_frames, len(ep.events), sensors.num_samples)
@@ -166,8 +198,8 @@ class _Worker:
     writer: DatasetWriter | None = None
 
 
-def _init_worker(config: GenerateConfig, out: Path) -> None:
-    _Worker.recorder = EpisodeRecorder(config)
+def _init_worker(config: GenerateConfig, out: Path, report: ProgressReport | None = None) -> None:
+    _Worker.recorder = EpisodeRecorder(config, report)
     _Worker.writer = _open_writer(config, out)
 
 
@@ -220,12 +252,22 @@ def generate(config: GenerateConfig, out: Path, scale: ScaleOut = ScaleOut(), pr
     summary = GenerateSummary(out=out, skipped=len(wanted) - len(todo))
     start = time.perf_counter()
     bar = tqdm(total=len(todo), desc=f"generate {config.task}", unit="ep", disable=not progress or not todo)
+    frames = tqdm(desc="  frames simulated", unit="frame", disable=not progress or not todo, position=1)
+    done = [0, 0]  # renders, events
+
+    def report(n_frames: int, renders: int, events: int) -> None:
+        done[0] += renders
+        done[1] += events
+        frames.set_postfix(renders=done[0], events=done[1], refresh=False)
+        frames.update(n_frames)
+
     try:
-        for outcome in _run(config, out, todo, scale.workers):
+        for outcome in _run(config, out, todo, scale.workers, report):
             summary.add(outcome)
             bar.set_postfix(failed=summary.failed_attempts, events=summary.events, refresh=False)
             bar.update(1)
     finally:
+        frames.close()
         bar.close()
         summary.seconds = time.perf_counter() - start
         writer.finish()
@@ -235,15 +277,43 @@ def generate(config: GenerateConfig, out: Path, scale: ScaleOut = ScaleOut(), pr
     return summary
 
 
-def _run(config: GenerateConfig, out: Path, todo: list[int], workers: int):
+def _run(config: GenerateConfig, out: Path, todo: list[int], workers: int, report: ProgressReport):
     if not todo:
         return
     if workers == 1 or len(todo) == 1:
-        _init_worker(config, out)
+        _init_worker(config, out, report)
         for episode in todo:
             yield _record_and_write(episode)
         return
     # spawn: every worker opens its own MuJoCo/EGL context; forked GL state is not safe to share.
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(config, out)) as pool:
-        yield from pool.imap_unordered(_record_and_write, todo)
+    reports = ctx.Queue()
+    with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(config, out, _Queued(reports))) as pool:
+        outcomes = pool.imap_unordered(_record_and_write, todo)
+        for _ in todo:
+            while True:  # the workers' progress reports, until the next episode is done
+                try:
+                    outcome = outcomes.next(timeout=0.5)
+                    break
+                except multiprocessing.TimeoutError:
+                    _drain(reports, report)
+            _drain(reports, report)
+            yield outcome
+
+
+class _Queued:
+    """A worker's ProgressReport: puts the counts on the queue the parent drains."""
+
+    def __init__(self, reports) -> None:
+        self.reports = reports
+
+    def __call__(self, frames: int, renders: int, events: int) -> None:
+        self.reports.put((frames, renders, events))
+
+
+def _drain(reports, report: ProgressReport) -> None:
+    while True:
+        try:
+            report(*reports.get_nowait())
+        except queue.Empty:
+            return

@@ -2,7 +2,8 @@
 
 Each render (sRGB at nominal light) is decoded to linear light and shifted by 2**ev in float; its luminance drives the
 event simulator, and at the 20 Hz frame boundaries the RGB camera model captures the same exposed image. The next
-sub-frame sample is scheduled by ESIM's adaptive rule, between the sampler's minimum rate and every physics substep.
+sub-frame sample is scheduled by ESIM's adaptive rule, between the sampler's minimum rate and its floor of physics
+substeps (`--sampling`).
 """
 from __future__ import annotations
 
@@ -10,9 +11,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from echo_data.sensors import (AdaptiveSampler, CameraConfig, EventConfig, EventSimulator, RgbCamera, apply_exposure,
-                               luminance, srgb_to_linear)
+from echo_data.sensors import (SAMPLINGS, AdaptiveSampler, CameraConfig, EventConfig, EventSimulator, RgbCamera,
+                               apply_exposure, luminance, srgb_to_linear)
 from echo_data.store.episode import EventArrays
+
+DEFAULT_SAMPLING = "floor13"  # the densest setting within 2x of physics + one render per frame (docs/sensors.md)
 
 
 @dataclass(frozen=True)
@@ -21,23 +24,27 @@ class SensorSetup:
 
     ev: exposure shift in stops applied in linear light (paper: 0 and -4). event_preset names `event` (build both
     with `from_preset`). event, camera: sensor models; `WristSensors` combines their seeds with each episode's seed,
-    so an episode's noise does not depend on which worker recorded it. sampler: ESIM's adaptive sub-frame rule.
+    so an episode's noise does not depend on which worker recorded it. sampling names `sampler`, the sub-frame rule.
     """
 
     ev: float = 0.0
     event_preset: str = "default"
     event: EventConfig = EventConfig()
     camera: CameraConfig = CameraConfig()
-    sampler: AdaptiveSampler = AdaptiveSampler()
+    sampling: str = DEFAULT_SAMPLING
+    sampler: AdaptiveSampler = SAMPLINGS[DEFAULT_SAMPLING]
 
     @classmethod
-    def from_preset(cls, ev: float, event_preset: str) -> "SensorSetup":
-        """The paper's sensors at exposure `ev` with the named event camera preset."""
+    def from_preset(cls, ev: float, event_preset: str, sampling: str = DEFAULT_SAMPLING) -> "SensorSetup":
+        """The paper's sensors at exposure `ev` with the named event camera preset and sub-frame sampling."""
         if event_preset not in EventConfig.PRESETS:
             raise ValueError(f"--event-preset must be one of {', '.join(EventConfig.PRESETS)}, got {event_preset!r}")
+        if sampling not in SAMPLINGS:
+            raise ValueError(f"--sampling must be one of {', '.join(SAMPLINGS)}, got {sampling!r}")
         if not np.isfinite(ev):
             raise ValueError(f"--ev must be a finite number of stops, got {ev}")
-        return cls(ev=float(ev), event_preset=event_preset, event=EventConfig.preset(event_preset))
+        return cls(ev=float(ev), event_preset=event_preset, event=EventConfig.preset(event_preset), sampling=sampling,
+                   sampler=SAMPLINGS[sampling])
 
 
 class WristSensors:
@@ -57,6 +64,7 @@ class WristSensors:
         self._parts: list[tuple[np.ndarray, ...]] = []
         self._prev: tuple[np.ndarray, int] | None = None
         self._next_us = 0
+        self.num_events = 0
 
     def wants(self, t_us: int) -> bool:
         return t_us >= self._next_us
@@ -68,13 +76,15 @@ class WristSensors:
             self.events_sim.reset(intensity, t_us)
         else:
             self._parts.append(self.events_sim.step(intensity, t_us))
+            self.num_events += len(self._parts[-1][0])
         self.sample_times_us.append(int(t_us))
         log_now = self.events_sim.log_frame
+        floor = self.setup.sampler.floor_substeps * self.substep_us
         if self._prev is None:
-            interval = self.substep_us  # no rate estimate yet: look again one substep later
+            interval = floor  # no rate estimate yet: look again at the floor
         else:
             log_before, t_before = self._prev
-            interval = self.setup.sampler.next_interval_us(log_before, log_now, t_us - t_before, self.substep_us)
+            interval = self.setup.sampler.next_interval_us(log_before, log_now, t_us - t_before, floor)
         self._prev = (log_now, t_us)
         self._next_us = t_us + interval
         if is_frame:

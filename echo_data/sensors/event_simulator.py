@@ -119,8 +119,8 @@ class EventSimulator:
         while True:
             n, invalid = advance_pixels(frame, self._t_us, t_us, cfg.log_eps, cfg.lin_log_dn, cfg.cutoff_hz,
                                         cfg.shot_noise_hz, cfg.refractory_us, bool(cfg.refractory_holds), self._c_on,
-                                        self._c_off, self._leak_rate, self._shot_on_weight, self._shot_off_weight, key, *self._state, *new_state,
-                                        *self._buffers)
+                                        self._c_off, self._leak_rate, self._shot_on_weight, self._shot_off_weight, key,
+                                        *self._state, *new_state, *self._buffers)
             if invalid:
                 raise ValueError(f"EventSimulator.step: {invalid} pixels have negative or non-finite intensity; "
                                  f"pass linear light >= 0")

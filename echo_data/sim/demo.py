@@ -49,7 +49,7 @@ class Demo:
     action (F, 7): OSC target pos (3) + axis-angle (3) in the base frame + gripper command, applied after frame f.
     keystep_frame (K,) starts at 0; keystep_target_pos (K, 3), keystep_target_quat (K, 4), keystep_gripper (K,);
     keystep_labels (K,) names the waypoint; keystep_target_share (K,) fraction of wrist pixels showing the task's
-    target object at each keystep frame (0 = out of sight).
+    target object at each keystep frame (0 = out of sight; NaN where run_demo was asked not to measure it).
     """
 
     task: str
@@ -74,11 +74,15 @@ class Demo:
 
 
 def run_demo(env: WristEnv, seed: int, sink: SubframeSink | None = None,
-             max_frames: int = DEFAULT_MAX_FRAMES) -> Demo:
+             max_frames: int = DEFAULT_MAX_FRAMES, target_share: bool = True) -> Demo:
     """Reset `env` from `seed` and run the task's scripted plan until its last keystep (or `max_frames`).
 
-    Without a `sink` the only renders are the small segmentation views measuring `keystep_target_share`.
+    Without a `sink` the only renders are the segmentation views measuring `keystep_target_share` at each keystep;
+    `target_share=False` skips them (rendering never changes the physics, so the episode is the same).
     """
+    def share_now() -> float:
+        return env.wrist_share(task.target_geoms) if target_share else float("nan")
+
     env.reset_episode(seed)
     task = env.task
     start_pos, start_rot = env.eef_world
@@ -87,7 +91,7 @@ def run_demo(env: WristEnv, seed: int, sink: SubframeSink | None = None,
     states, actions = [env.proprio()], []
     pos0, rot0 = env.to_base(start_pos, start_rot)
     keysteps = [(0, pos0, mat_to_quat(rot0), GRIPPER_OPEN, "start")]
-    share = [env.wrist_share(task.target_geoms)]
+    share = [share_now()]
     if sink is not None:
         sink.sample(env.render_wrist(), 0, True)
 
@@ -110,7 +114,7 @@ def run_demo(env: WristEnv, seed: int, sink: SubframeSink | None = None,
         if reached is not None:
             pos, rot = env.to_base(reached.pos, reached.rot)
             keysteps.append((frame, pos, mat_to_quat(rot), reached.gripper, reached.label))
-            share.append(env.wrist_share(task.target_geoms))
+            share.append(share_now())
     actions.append(env.pose_action(*follower.reference()))
 
     success = follower.done and not env.diverged and bool(task.success(env))

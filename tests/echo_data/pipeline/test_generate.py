@@ -7,10 +7,10 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.data import app
-from echo_data.pipeline.generate_stage import (EpisodeRecorder, GenerateConfig, ScaleOut, default_out, demo_seed,
-                                               generate)
-from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
-from echo_data.sensors import EventConfig
+from echo_data.pipeline.generate_stage import (PROGRESS_EVERY_FRAMES, EpisodeRecorder, GenerateConfig, ScaleOut,
+                                               default_out, demo_seed, generate)
+from echo_data.pipeline.wrist_sensors import DEFAULT_SAMPLING, SensorSetup, WristSensors
+from echo_data.sensors import SAMPLINGS, EventConfig
 from echo_data.sim.demo import run_demo
 from echo_data.sim.env import FRAME_US, SUBSTEP_US
 from echo_data.sim.preview import keystep_views
@@ -36,6 +36,7 @@ def umbrella_dark(tmp_path_factory):
 def test_generate_writes_a_valid_dataset(umbrella_dark):
     out, output = umbrella_dark
     assert "generated 2 episodes" in output and str(out) in output
+    assert "frames simulated" in output  # the two workers' in-episode progress
     assert validate_dataset(out) == []
     ds = Dataset(out)
     assert ds.episode_ids == [0, 1]
@@ -43,6 +44,8 @@ def test_generate_writes_a_valid_dataset(umbrella_dark):
     cfg = ds.meta["config"]
     assert cfg["task"] == "umbrella" and cfg["ev"] == -4.0 and cfg["sim"]["resolution"] == RES
     assert cfg["sensor"]["event"] == dataclasses.asdict(EventConfig.preset("default"))
+    assert cfg["sensor"]["sampling"] == DEFAULT_SAMPLING == "floor13"  # the CLI's default is generate's
+    assert cfg["sensor"]["sampler"] == dataclasses.asdict(SAMPLINGS[DEFAULT_SAMPLING])
     ep = ds.episode(0)
     info = ep.info
     assert info["success"] and info["task"] == "umbrella" and info["source"] == "sim"
@@ -87,6 +90,7 @@ def test_other_settings_into_the_same_dataset_are_refused(umbrella_dark):
     (["--task", "teapot"], "--task"),
     (["--task", "laptop", "--resolution", "999"], "--resolution"),
     (["--task", "laptop", "--event-preset", "grainy"], "--event-preset"),
+    (["--task", "laptop", "--sampling", "sparse"], "--sampling"),
     (["--task", "laptop", "--episodes", "0"], "--episodes"),
     (["--task", "laptop", "--workers", "0"], "--workers"),
     (["--task", "laptop", "--num-shards", "4", "--shard-index", "4"], "--shard-index"),
@@ -148,6 +152,36 @@ def test_wrist_sensors_sample_adaptively_and_expose_in_linear_light():
     assert 0.15 < ratio < 0.5  # 1/16 of the light is about 0.28 of the sRGB code value
     # an ideal pixel sees log(eps + I): dimming by 16 keeps most contrast, so events remain
     assert len(dark.events) > 0.3 * len(bright.events) > 0
+
+
+def test_sampling_settings_set_the_render_schedule():
+    recorder = EpisodeRecorder(GenerateConfig(task="fridge", resolution=RES))
+    schedules = {}
+    for sampling in ("dense", "floor5"):
+        sensors = WristSensors(SensorSetup.from_preset(0.0, "ideal", sampling), RES, SUBSTEP_US, episode_seed=4)
+        demo = run_demo(recorder.env, 4, sensors, max_frames=8)
+        schedules[sampling] = np.array(sensors.sample_times_us)
+    end = int(demo.t_us[-1])
+    np.testing.assert_array_equal(schedules["dense"], np.arange(0, end + 1, SUBSTEP_US))  # every physics substep
+    times = schedules["floor5"]
+    assert set(demo.t_us.tolist()) <= set(times.tolist())  # every 20 Hz frame is still a sample
+    sub_frame = times[1:] % FRAME_US != 0
+    assert sub_frame.any() and (np.diff(times)[sub_frame] >= 5 * SUBSTEP_US).all()  # none sooner than the floor
+
+
+def test_progress_is_reported_inside_an_episode():
+    """Frames, renders and events come every PROGRESS_EVERY_FRAMES frames and add up to what the attempt recorded."""
+    reports = []
+    setup = SensorSetup.from_preset(-4.0, "default", "floor10")
+    config = GenerateConfig(task="laptop", resolution=RES, sensors=setup, max_attempts=1, max_frames=45)
+    recorder = EpisodeRecorder(config, lambda *counts: reports.append(counts))
+    _, outcome = recorder.record(0)
+    assert not outcome.stored  # cut short by max_frames: the counts still come
+    sensors = WristSensors(setup, RES, SUBSTEP_US, demo_seed(0, 0, 0))
+    run_demo(recorder.env, demo_seed(0, 0, 0), sensors, max_frames=45)
+    frames, renders, events = (sum(r[i] for r in reports) for i in range(3))
+    assert [r[0] for r in reports] == [PROGRESS_EVERY_FRAMES, PROGRESS_EVERY_FRAMES, 45 - 2 * PROGRESS_EVERY_FRAMES]
+    assert (frames, renders, events) == (45, sensors.num_samples, len(sensors.events)) and events > 0
 
 
 def test_stored_seed_replays_the_episode_for_an_external_preview(umbrella_dark):

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from echo_data.sensors import AdaptiveSampler, CameraConfig, RgbCamera, apply_exposure, luminance, srgb_to_linear
+from echo_data.sensors import (SAMPLINGS, AdaptiveSampler, CameraConfig, RgbCamera, apply_exposure, luminance,
+                               srgb_to_linear)
 from echo_data.sensors.exposure import linear_to_srgb
 
 NOISELESS = CameraConfig(full_well_electrons=1e15, read_noise_electrons=0.0)
@@ -118,6 +119,22 @@ def test_adaptive_sampler_follows_esims_rule():
         sampler.next_interval_us(prev, cur[:4], 2_000, 500)
     with pytest.raises(ValueError, match="max_log_step"):
         AdaptiveSampler(max_log_step=0.0)
+
+
+def test_sampling_settings_are_esims_rule_above_a_floor():
+    prev, cur = np.zeros((4, 4)), np.full((4, 4), 0.25)  # 0.25 log units in 2 ms: the rule asks for 4 ms
+    floors = {name: s.floor_substeps for name, s in SAMPLINGS.items()}
+    assert floors == {"dense": 1, "esim": 1, "floor2": 2, "floor5": 5, "floor10": 10, "floor13": 13, "floor25": 25}
+    assert all(s.max_log_step == 0.5 and s.min_rate_hz == 30.0 for s in SAMPLINGS.values())
+    assert SAMPLINGS["esim"] == AdaptiveSampler()
+    # dense ignores the rule: every substep, moving or still
+    assert SAMPLINGS["dense"].next_interval_us(prev, cur, 2_000, 2_000) == 2_000
+    assert SAMPLINGS["dense"].next_interval_us(prev, prev, 2_000, 2_000) == 2_000
+    assert SAMPLINGS["esim"].next_interval_us(prev, prev, 2_000, 2_000) == 33_333
+    assert SAMPLINGS["esim"].next_interval_us(prev, cur, 2_000, 2_000) == 4_000
+    assert SAMPLINGS["floor5"].next_interval_us(prev, cur, 2_000, 5 * 2_000) == 10_000  # the floor wins
+    with pytest.raises(ValueError, match="floor_substeps"):
+        AdaptiveSampler(floor_substeps=0)
 
 
 def test_adaptive_sampling_keeps_the_log_step_per_sample_bounded():
