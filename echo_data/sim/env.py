@@ -25,6 +25,7 @@ from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
 from robosuite.models.arenas import TableArena  # noqa: E402
 from robosuite.models.tasks import ManipulationTask  # noqa: E402
+from robosuite.utils.binding_utils import MjRenderContextOffscreen  # noqa: E402
 
 CONTROL_HZ = 20
 SUBSTEP_US = 2_000  # robosuite's physics timestep, 0.002 s
@@ -56,6 +57,19 @@ def fast_render_xml(xml: str) -> str:
     if "<visual>" in xml:
         return xml.replace("<visual>", '<visual><quality offsamples="0"/>', 1)
     return xml.replace("<worldbody>", '<visual><quality offsamples="0"/></visual><worldbody>', 1)
+
+
+class _OwnContextFreed(MjRenderContextOffscreen):
+    """robosuite's offscreen render context, freed with its own GL context current. robosuite frees the MuJoCo
+    render context in whichever GL context is current: with several environments in one process, dropping one
+    deleted the textures and buffers of the one that rendered last, whose frames then came out as garbage."""
+
+    def __del__(self):
+        try:
+            self.gl_ctx.make_current()
+        except Exception:  # a context already gone: nothing of ours to protect
+            pass
+        super().__del__()
 
 
 class StepTimer:
@@ -141,6 +155,9 @@ class WristEnv(ManipulationEnv):
 
     def _reset_internal(self):
         super()._reset_internal()
+        context = self.sim._render_context_offscreen
+        if type(context) is MjRenderContextOffscreen:
+            context.__class__ = _OwnContextFreed
         self.task.reset(self.sim, self._task_rng)
 
     def reward(self, action=None) -> float:

@@ -1,4 +1,5 @@
 """The six robosuite tasks: reset, step, render, scripted success, keystep structure, seeds and determinism."""
+import gc
 import hashlib
 import subprocess
 import sys
@@ -147,6 +148,19 @@ def test_fast_rendering_matches_stock_rendering():
         env.reset_episode(3, settle_steps=2)
     a, b = fast.render_wrist().astype(int), stock.render_wrist().astype(int)
     assert a.std() > 10 and np.abs(a - b).mean() < 4.0  # multisampling only changes edge pixels
+
+
+def test_dropping_an_environment_leaves_the_others_rendering():
+    """robosuite frees a render context in whichever GL context is current; ours frees it in its own."""
+    env = env_of("toilet")
+    env.reset_episode(3, settle_steps=2)
+    before = env.render_wrist()
+    other = WristEnv(make_task("fridge"), resolution=32)
+    other.render_wrist()
+    env.render_wrist()  # this environment's context is the current one when the other goes
+    del other
+    gc.collect()
+    assert np.array_equal(env.render_wrist(), before) and before.std() > 10
 
 
 def test_follower_moves_at_its_speed_through_via_points_and_dwells():
