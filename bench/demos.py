@@ -1,6 +1,6 @@
 """Scripted demos: success rate per task and where the wall time goes, with robosuite's stock rendering as baseline.
 
-    python bench/demos.py [--seeds 20] [--resolution 128] [--tasks laptop,plants] [--generate-seeds 1]
+    python bench/demos.py [--seeds 20] [--resolution 128] [--tasks laptop,plants] [--generate-seeds 1] [--repeats 2]
     (--seeds 0 runs only part 3, --generate-seeds 0 only parts 1 and 2)
 
 1. Every task runs `--seeds` episodes (seeds 0..N-1) rendering its 20 Hz wrist frames; success must be >= 95% per
@@ -11,7 +11,7 @@
 3. The generate pipeline on `--generate-seeds` episodes per task at -4 EV with `--sampling` (generate's default):
    sub-frame renders feeding the event simulator; the rest of the time is the sensor models and our code. Its
    baseline, in the same run and on the same seeds (interleaved): the same episodes with physics and one render per
-   RGB frame only.
+   RGB frame only; each is the best of `--repeats` runs.
    Target: generate within 2x of the baseline's wall time on every task.
 """
 from __future__ import annotations
@@ -56,22 +56,27 @@ def bench_stock_render(name: str, resolution: int, frames: int = 40) -> float:
     return env.timer.render / demo.num_frames
 
 
-def bench_generate(name: str, seeds: int, resolution: int, sampling: str) -> dict:
+def bench_generate(name: str, seeds: int, resolution: int, sampling: str, repeats: int) -> dict:
+    """Per seed, the best of `repeats` interleaved runs of the baseline (frames only) and of generate's loop."""
     env = WristEnv(make_task(name), resolution=resolution)
     setup = SensorSetup.from_preset(-4.0, "default", sampling)
     wall = {"generate": 0.0, "frames": 0.0}
     physics = render = 0.0
     samples, frames, events = 0, 0, 0
     for seed in range(seeds):
-        start = time.perf_counter()
-        run_demo(env, seed, FrameSink(), target_share=False)
-        wall["frames"] += time.perf_counter() - start
-        sensors = WristSensors(setup, resolution, SUBSTEP_US, episode_seed=seed)
-        env.timer.physics = env.timer.render = 0.0
-        start = time.perf_counter()
-        demo = run_demo(env, seed, sensors, target_share=False)
-        wall["generate"] += time.perf_counter() - start
-        physics, render = physics + env.timer.physics, render + env.timer.render
+        best = {"generate": (float("inf"), 0.0, 0.0), "frames": (float("inf"), 0.0, 0.0)}
+        for _ in range(repeats):
+            start = time.perf_counter()
+            run_demo(env, seed, FrameSink(), target_share=False)
+            best["frames"] = min(best["frames"], (time.perf_counter() - start, 0.0, 0.0))
+            sensors = WristSensors(setup, resolution, SUBSTEP_US, episode_seed=seed)
+            env.timer.physics = env.timer.render = 0.0
+            start = time.perf_counter()
+            demo = run_demo(env, seed, sensors, target_share=False)
+            best["generate"] = min(best["generate"], (time.perf_counter() - start, env.timer.physics, env.timer.render))
+        wall["frames"] += best["frames"][0]
+        wall["generate"] += best["generate"][0]
+        physics, render = physics + best["generate"][1], render + best["generate"][2]
         samples += sensors.num_samples
         frames += demo.num_frames
         events += len(sensors.events)
@@ -87,6 +92,7 @@ def main() -> None:
     parser.add_argument("--tasks", default=",".join(TASKS))
     parser.add_argument("--generate-seeds", type=int, default=1)
     parser.add_argument("--sampling", default=DEFAULT_SAMPLING, choices=list(SAMPLINGS))
+    parser.add_argument("--repeats", type=int, default=2, help="part 3: best of this many runs of each episode")
     args = parser.parse_args()
     names = args.tasks.split(",")
 
@@ -113,7 +119,7 @@ def main() -> None:
               "baseline s | total / baseline |")
         print("|---|---|---|---|---|---|---|---|---|")
         for name in names:
-            g = bench_generate(name, args.generate_seeds, args.resolution, args.sampling)
+            g = bench_generate(name, args.generate_seeds, args.resolution, args.sampling, args.repeats)
             fast &= g["wall"] <= GENERATE_TARGET * g["baseline"]
             print(f"| {name} | {g['samples_per_frame']:.1f} | {g['events']:.0f} | {g['physics']:.2f} | "
                   f"{g['render']:.2f} | {g['rest']:.2f} | {g['wall']:.2f} | {g['baseline']:.2f} | "
