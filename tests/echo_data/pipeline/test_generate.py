@@ -136,7 +136,7 @@ def test_wrist_sensors_sample_adaptively_and_expose_in_linear_light():
     recorder = EpisodeRecorder(config)
     runs = {}
     for ev in (0.0, -4.0):
-        sensors = WristSensors(SensorSetup.from_preset(ev, "ideal"), RES, SUBSTEP_US, episode_seed=4)
+        sensors = WristSensors(SensorSetup.from_preset(ev, "ideal", "esim"), RES, SUBSTEP_US, episode_seed=4)
         demo = run_demo(recorder.env, 4, sensors, max_frames=16)
         runs[ev] = (demo, sensors)
     demo, sensors = runs[0.0]
