@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 
 EVENT_PACKET = "event_camera_msgs/msg/EventPacket"
+LEGACY_EVENT_PACKET = "event_array_msgs/msg/EventArray"  # EventPacket's name before event_camera_msgs, same fields
 DVS_EVENT_ARRAY = "dvs_msgs/msg/EventArray"
 PROPHESEE_EVENT_ARRAY = "prophesee_event_msgs/msg/EventArray"
 IMAGE = "sensor_msgs/msg/Image"
@@ -20,7 +21,8 @@ LOG = "rcl_interfaces/msg/Log"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 
-EVENT_TYPES = (EVENT_PACKET, DVS_EVENT_ARRAY, PROPHESEE_EVENT_ARRAY)
+PACKET_TYPES = (EVENT_PACKET, LEGACY_EVENT_PACKET)
+EVENT_TYPES = (EVENT_PACKET, LEGACY_EVENT_PACKET, DVS_EVENT_ARRAY, PROPHESEE_EVENT_ARRAY)
 IMAGE_TYPES = (IMAGE, COMPRESSED_IMAGE)
 
 _TIME = "int32 sec\nuint32 nanosec\n"
@@ -102,6 +104,8 @@ _TEXTS = {
         "uint32 line\n"
     ),
 }
+
+_TEXTS[LEGACY_EVENT_PACKET] = _TEXTS[EVENT_PACKET]
 
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
                "int64", "uint64", "string", "wstring"}
