@@ -19,6 +19,7 @@ import argparse
 import time
 
 import numpy as np
+from tqdm import tqdm
 
 from echo_data.events.voxelize import VOXEL_BINS, voxelize
 from echo_data.pipeline.generate_stage import demo_seed
@@ -79,9 +80,12 @@ def main() -> None:
     env = WristEnv(make_task(args.task), resolution=args.resolution)
     seeds = [demo_seed(0, e, 0) for e in range(args.episodes)]
     runs = {name: [] for name in SAMPLINGS}
-    for seed in seeds:
-        for name in SAMPLINGS:
-            runs[name].append(record(env, SensorSetup.from_preset(args.ev, args.preset, name), seed, args.resolution))
+    with tqdm(total=len(seeds) * len(SAMPLINGS), desc="episodes recorded", unit="run") as bar:
+        for seed in seeds:
+            for name in SAMPLINGS:
+                setup = SensorSetup.from_preset(args.ev, args.preset, name)
+                runs[name].append(record(env, setup, seed, args.resolution))
+                bar.update(1)
     dense = runs["dense"]
     ref_volumes = [keystep_volumes(r, args.resolution) for r in dense]
     print(f"{args.task}, {args.episodes} episodes, {args.ev:g} EV, {args.preset} preset, {args.resolution}x"
