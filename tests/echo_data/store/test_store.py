@@ -70,15 +70,18 @@ print(json.dumps({{"echo": any(m.startswith('echo_data') for m in sys.modules), 
 
 @pytest.mark.parametrize("dtype", ["uint8", "int8", "uint16", "int64", "float16", "float32"])
 def test_arrays_are_written_as_zarr_writes_them(tmp_path, dtype):
-    """Our zarr.json is zarr 3.1's for the same array (groups included), zarr reads our chunks back (the edge chunk
-    padded), and writing the chunks on threads gives the same files."""
+    """Our zarr.json is zarr 3.1's for the same array with the crc32c codec (groups included), our chunk files are
+    zarr's byte for byte (the edge chunk padded, each with its CRC-32C), and writing the chunks on threads gives the
+    same files."""
+    from zarr.codecs import Crc32cCodec
+
     shape = (10, 3, 2)
+    data = (np.arange(60).reshape(shape) % 100 - 20).astype(dtype)
     ref = zarr.open_group(str(tmp_path / "ref.zarr"), mode="w", zarr_format=3)
-    ref.create_array("a/b", shape=shape, dtype=dtype, chunks=(4, 3, 2), compressors=None, filters=None, fill_value=0,
-                     attributes={"k": 1})
+    ref.create_array("a/b", shape=shape, dtype=dtype, chunks=(4, 3, 2), compressors=[Crc32cCodec()], filters=None,
+                     fill_value=0, attributes={"k": 1})[:] = data
     meta = {n: json.loads((tmp_path / "ref.zarr" / n).read_text()) for n in ("zarr.json", "a/zarr.json", "a/b/zarr.json")}
     assert array_metadata(shape, dtype, 4, {"k": 1}) == meta["a/b/zarr.json"]
-    data = (np.arange(60).reshape(shape) % 100 - 20).astype(dtype)
     write_array(tmp_path / "ours.zarr", "a/b", data, 4, {"k": 1})
     with ThreadPoolExecutor(2) as pool:  # as the shard writer does
         list(pool.map(lambda job: write_chunk(*job), array_chunks(tmp_path / "threads.zarr", "a/b", data, 4, {"k": 1})))
@@ -89,6 +92,8 @@ def test_arrays_are_written_as_zarr_writes_them(tmp_path, dtype):
     files = sorted(p.relative_to(tmp_path / "ours.zarr") for p in (tmp_path / "ours.zarr").rglob("*") if p.is_file())
     assert len(files) == 6  # 2 groups, the array, 3 chunks
     assert all((tmp_path / "ours.zarr" / f).read_bytes() == (tmp_path / "threads.zarr" / f).read_bytes() for f in files)
+    chunks = [f for f in files if f.name != "zarr.json"]
+    assert all((tmp_path / "ours.zarr" / f).read_bytes() == (tmp_path / "ref.zarr" / f).read_bytes() for f in chunks)
 
 
 def test_event_windows_match_brute_force(dataset):

@@ -15,6 +15,7 @@ from cli.data import app
 from echo_data.store import Dataset
 from echo_data.store.synthetic import synthetic_dataset
 from echo_data.store.validate import validate_dataset
+from tests.echo_data.store.chunks import read_chunk, write_chunk_values
 
 WRITE = "from echo_data.store.synthetic import synthetic_dataset; synthetic_dataset({root!r}, num_episodes=5, seed=7, num_frames=120)"
 
@@ -25,7 +26,7 @@ def test_sigkill_mid_shard_loses_nothing_and_rerun_completes(tmp_path):
     shards = root / "shards"
     deadline = time.time() + 120
     while time.time() < deadline:  # wait until the second shard is being built, then kill the writer
-        if shards.is_dir() and any(p.name.startswith(".tmp-shard-00001") for p in shards.iterdir()):
+        if shards.is_dir() and any(p.name.startswith(".shard-00001.tmp-") for p in shards.iterdir()):
             break
         time.sleep(0.0005)
     child.send_signal(signal.SIGKILL)
@@ -73,7 +74,8 @@ def test_truncated_parquet(dataset):
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
     code, lines = _run("validate", dataset)
-    assert code == 1 and len(lines) == 1 and lines[0].startswith(f"{path}: unreadable parquet")
+    assert code == 1 and lines == [f"{path}: {len(data) // 2} bytes, shard.json records {len(data)} (truncated or "
+                                   "overwritten; delete the shard directory and rerun the command that wrote it)"]
     code, lines = _run("view", dataset, "--episode", 1, "--out", dataset / "x.png")
     assert code == 1 and len(lines) == 1 and lines[0].startswith(f"error: {path}: unreadable parquet")
 
@@ -81,9 +83,9 @@ def test_truncated_parquet(dataset):
 def test_offsets_that_do_not_match_events(dataset):
     off = dataset / "shards" / "shard-00000" / "arrays.zarr" / "frame_event_offsets"
     chunk = off / "c" / "0"
-    values = np.fromfile(chunk, np.int64)
+    values = read_chunk(chunk, np.int64)
     values[7] += 3
-    values.tofile(chunk)
+    write_chunk_values(chunk, values)
     code, lines = _run("validate", dataset)
     assert code == 1 and len(lines) == 1
     assert lines[0] == f"{off}: episode 0: frame 7 offset {values[7]} does not match the event times (expected {values[7] - 3})"
@@ -91,9 +93,9 @@ def test_offsets_that_do_not_match_events(dataset):
 
 def test_events_outside_the_sensor(dataset):
     chunk = dataset / "shards" / "shard-00000" / "arrays.zarr" / "events" / "x" / "c" / "0"
-    values = np.fromfile(chunk, np.uint16)
+    values = read_chunk(chunk, np.uint16)
     values[10] = 64
-    values.tofile(chunk)
+    write_chunk_values(chunk, values)
     code, lines = _run("validate", dataset)
     assert code == 1 and lines == [f"{chunk.parents[2]}: event coordinates outside the 64x64 sensor (max x 64, y 63)"]
 
