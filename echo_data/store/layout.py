@@ -1,6 +1,7 @@
 """Names and paths of format v1. These names are the contract other tools rely on."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 FORMAT_NAME = "echo-dataset"
@@ -25,6 +26,9 @@ RGB_CHUNK_FRAMES = 16
 EVENT_CHUNK = 1 << 18
 
 
+_SHARD_NAME = re.compile(r"shard-\d{5,}")
+
+
 def shard_name(index: int) -> str:
     return f"shard-{index:05d}"
 
@@ -39,3 +43,19 @@ def shards_dir(root: Path) -> Path:
 
 def shard_path(root: Path, index: int) -> Path:
     return shards_dir(root) / shard_name(index)
+
+
+def shard_dirs(root: Path) -> list[Path]:
+    """The shard folders of a dataset (named shard-NNNNN), sorted."""
+    d = shards_dir(root)
+    if not d.is_dir():
+        return []
+    return sorted(p for p in d.iterdir() if _SHARD_NAME.fullmatch(p.name) and p.is_dir())
+
+
+def stray_entries(root: Path) -> list[Path]:
+    """What lies in shards/ that is no shard folder (temps and locks, whose names start with a dot, aside)."""
+    d = shards_dir(root)
+    if not d.is_dir():
+        return []
+    return sorted(p for p in d.iterdir() if not p.name.startswith(".") and not (_SHARD_NAME.fullmatch(p.name) and p.is_dir()))

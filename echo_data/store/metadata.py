@@ -4,12 +4,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import socket
 from functools import cache
 from pathlib import Path
 
 from echo_data.store.errors import DatasetError
 from echo_data.store.layout import DATASET_JSON, FORMAT_NAME, FORMAT_VERSION
+from echo_data.store.tempnames import temp_path
 
 DATASET_JSON_SCHEMA = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -51,12 +51,32 @@ def params_hash(params: dict) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
 
+def config_differences(old: dict, new: dict) -> list[tuple[str, str, str]]:
+    """(dotted path like sensor.event.refractory_us, old value, new value as JSON) of every leaf that differs
+    between two configs as they read back from JSON (a tuple equals the list it becomes)."""
+    old, new = json.loads(json.dumps(old, default=str)), json.loads(json.dumps(new, default=str))
+    out: list[tuple[str, str, str]] = []
+
+    def walk(a, b, where: str) -> None:
+        if isinstance(a, dict) and isinstance(b, dict):
+            for key in sorted(set(a) | set(b)):
+                walk(a.get(key), b.get(key), f"{where}.{key}" if where else key)
+        elif a != b:
+            out.append((where, json.dumps(a), json.dumps(b)))
+
+    walk(old, new, "")
+    return out
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     """Write via a temp file in the same directory and rename, so readers never see half a file."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{socket.gethostname()}-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    tmp = temp_path(path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 @cache
@@ -72,6 +92,8 @@ def read_dataset_json(root: Path) -> dict:
     import jsonschema
 
     path = Path(root) / DATASET_JSON
+    if Path(root).is_file():
+        raise DatasetError(root, "is a file, not a dataset directory", "give the dataset's folder")
     if not Path(root).is_dir():
         raise DatasetError(root, "no such dataset directory", "check the path, or create it with `echo-data generate`")
     if not path.is_file():

@@ -7,25 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from echo_data.store import layout
 from echo_data.store.arrays import RowArray, array_names
 from echo_data.store.episode import EventArrays
 from echo_data.store.errors import DatasetError
+from echo_data.store.index import episodes_index, read_parquet
 from echo_data.store.metadata import read_dataset_json
-from echo_data.store.tables import EPISODES_SCHEMA
-
-
-def read_parquet(path: Path) -> pa.Table:
-    """pq.read_table with a DatasetError that names the file when it is missing or unreadable."""
-    if not path.is_file():
-        raise DatasetError(path, "missing", "the shard is incomplete: delete the shard directory and rerun the command that wrote it")
-    try:
-        return pq.read_table(path)
-    except (pa.ArrowException, OSError) as exc:
-        raise DatasetError(path, f"unreadable parquet ({exc})",
-                           "the file is truncated or corrupt: delete its shard directory and rerun the command that wrote it")
 
 
 class Shard:
@@ -50,7 +38,12 @@ class Shard:
 
     @cached_property
     def meta(self) -> dict:
-        return json.loads((self.path / layout.SHARD_JSON).read_text())
+        path = self.path / layout.SHARD_JSON
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            what = "missing" if isinstance(exc, FileNotFoundError) else f"unreadable: {exc}"
+            raise DatasetError(path, what, "delete the shard directory and rerun the command that wrote it") from None
 
     @cached_property
     def frame_t_us(self) -> np.ndarray:
@@ -169,14 +162,14 @@ class Dataset:
         self.meta = read_dataset_json(self.root)
         self.rgb_size = tuple(self.meta["rgb_size"])
         self.event_size = tuple(self.meta["event_size"])
-        self.shards = [Shard(p) for p in sorted(layout.shards_dir(self.root).glob("shard-*")) if p.is_dir()]
+        self.shards = [Shard(p) for p in layout.shard_dirs(self.root)]
         self._by_name = {s.name: s for s in self.shards}
 
     @cached_property
     def episodes(self) -> pa.Table:
-        """One row per episode (EPISODES_SCHEMA), gathered from the shards, sorted by id."""
-        tables = [s.episodes for s in self.shards]
-        return (pa.concat_tables(tables) if tables else EPISODES_SCHEMA.empty_table()).sort_by("episode")
+        """One row per episode (EPISODES_SCHEMA), gathered from the shards, sorted by id. A shard folder copied or
+        renamed (its rows name another shard, or repeat another shard's episodes) is refused."""
+        return episodes_index([(s.path, s.episodes) for s in self.shards])
 
     @cached_property
     def _episode_rows(self) -> dict[int, dict]:

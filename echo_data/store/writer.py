@@ -1,15 +1,13 @@
 """Writing a dataset: dataset.json once, then whole shards built under a temporary name and renamed into place."""
 from __future__ import annotations
 
-import fcntl
 import json
 import os
-import re
 import shutil
-import socket
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import google_crc32c
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -17,13 +15,14 @@ import pyarrow.parquet as pq
 
 from echo_data.store import layout
 from echo_data.store.arrays import array_chunks, write_chunk
+from echo_data.store.claims import claim, dataset_lock
 from echo_data.store.episode import Episode
-from echo_data.store.errors import DatasetError
-from echo_data.store.metadata import atomic_write_text, new_dataset_meta, read_dataset_json
+from echo_data.store.errors import DatasetError, os_error
+from echo_data.store.index import check_placement, episodes_index, read_parquet
+from echo_data.store.metadata import config_differences, new_dataset_meta, read_dataset_json
 from echo_data.store.tables import EPISODES_SCHEMA, keysteps_table, steps_table
+from echo_data.store.tempnames import sweep_dead_temps, temp_path
 
-_TMP_PREFIX = ".tmp-"
-_TMP_NAME = re.compile(r"^\.tmp-shard-\d+-(?P<host>.+)-(?P<pid>\d+)$")
 WRITE_THREADS = min(4, os.cpu_count() or 1)  # checks and chunk writes of a shard (numpy and file writes free the GIL)
 
 
@@ -37,40 +36,44 @@ class DatasetWriter:
     def __init__(self, root: Path | str, config: dict, rgb_size: tuple[int, int], event_size: tuple[int, int],
                  episodes_per_shard: int = 1):
         self.root = Path(root)
-        layout.shards_dir(self.root).mkdir(parents=True, exist_ok=True)
-        self.meta = self._create_or_check(new_dataset_meta(config, rgb_size, event_size, episodes_per_shard))
+        if self.root.exists() and not self.root.is_dir():
+            raise DatasetError(self.root, "is a file, not a dataset directory", "choose another --out")
+        try:
+            layout.shards_dir(self.root).mkdir(parents=True, exist_ok=True)
+            self.meta = self._create_or_check(new_dataset_meta(config, rgb_size, event_size, episodes_per_shard))
+        except OSError as exc:
+            raise os_error(exc, self.root) from None
         self.episodes_per_shard = self.meta["episodes_per_shard"]
-        self._remove_dead_temp_shards()
+        for directory in (self.root, layout.shards_dir(self.root)):  # what killed writers left
+            sweep_dead_temps(directory)
 
     def _create_or_check(self, wanted: dict) -> dict:
         path = self.root / layout.DATASET_JSON
         if not path.exists():
-            tmp = path.with_name(f".{path.name}.tmp-{socket.gethostname()}-{os.getpid()}")
-            tmp.write_text(json.dumps(wanted, indent=2, sort_keys=True) + "\n")
+            tmp = temp_path(path)
             try:
+                tmp.write_text(json.dumps(wanted, indent=2, sort_keys=True) + "\n")
                 os.link(tmp, path)  # fails if another process created it first
             except FileExistsError:
                 pass
             finally:
-                tmp.unlink()
+                tmp.unlink(missing_ok=True)
         meta = read_dataset_json(self.root)
         keys = ("config_hash", "rgb_size", "event_size", "episodes_per_shard")
         differ = [k for k in keys if meta[k] != wanted[k]]
         if differ:
-            changed = sorted(k for k in set(meta["config"]) | set(wanted["config"])
-                             if meta["config"].get(k) != wanted["config"].get(k))
-            what = ", ".join(changed) if changed else ", ".join(differ)
-            raise DatasetError(path, f"the dataset was made with other settings ({what} differ)",
+            changes = config_differences(meta["config"], wanted["config"])
+            changes += [(k, json.dumps(meta[k]), json.dumps(wanted[k])) for k in differ if k != "config_hash"]
+            names = ", ".join(where for where, _, _ in changes) or "config"
+            shown = "; ".join(f"{where} {a} here, {b} asked" for where, a, b in changes[:3])
+            raise DatasetError(path, f"the dataset was made with other settings ({names} differ: {shown})",
                                "rerun with the same flags to resume it, or choose another --out")
         return meta
 
-    def _remove_dead_temp_shards(self) -> None:
-        """Delete temp shards left by killed writers on this host (live writers' temp shards are kept)."""
-        host = socket.gethostname()
-        for tmp in layout.shards_dir(self.root).glob(_TMP_PREFIX + "*"):
-            match = _TMP_NAME.match(tmp.name)
-            if match and match["host"] == host and not _pid_alive(int(match["pid"])):
-                shutil.rmtree(tmp, ignore_errors=True)
+    def claim(self, episode_id: int, wait: bool = False):
+        """The claim on the shard of `episode_id` (echo_data.store.claims), held while its episodes are recorded and
+        written, so that two runs on one dataset never record the same shard: `with writer.claim(e) as mine:`."""
+        return claim(self.root, layout.shard_name(self.shard_of(episode_id)), "write", wait)
 
     def shard_of(self, episode_id: int) -> int:
         return episode_id // self.episodes_per_shard
@@ -88,20 +91,23 @@ class DatasetWriter:
         final = layout.shard_path(self.root, index)
         if final.exists():
             return final
-        tmp = final.with_name(f"{_TMP_PREFIX}{final.name}-{socket.gethostname()}-{os.getpid()}")
+        tmp = temp_path(final)
         shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
         try:
+            tmp.mkdir(parents=True)
             self._build_shard(tmp, episodes)
             os.rename(tmp, final)
-            add_to_episodes_table(self.root, final)
-        except OSError:
+        except OSError as exc:
             shutil.rmtree(tmp, ignore_errors=True)
-            if not final.exists():
-                raise
+            if not final.exists():  # else another writer renamed the same shard into place first
+                raise os_error(exc, final) from None
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
+        try:
+            add_to_episodes_table(self.root, final)
+        except OSError as exc:
+            raise os_error(exc, self.root / layout.EPISODES_PARQUET) from None
         return final
 
     def _build_shard(self, path: Path, episodes: list[Episode]) -> None:
@@ -151,13 +157,13 @@ class DatasetWriter:
             keystep_base += ep.num_keysteps
             event_base += len(ev)
         offsets.append(np.array([event_base], np.int64))
-        pq.write_table(pa.concat_tables(steps), path / layout.STEPS_PARQUET)
-        pq.write_table(pa.concat_tables(keysteps), path / layout.KEYSTEPS_PARQUET)
-        pq.write_table(pa.Table.from_pylist(rows, schema=EPISODES_SCHEMA), path / layout.SHARD_EPISODES_PARQUET)
+        files = {name: write_table_file(table, path / name) for name, table in (
+            (layout.STEPS_PARQUET, pa.concat_tables(steps)), (layout.KEYSTEPS_PARQUET, pa.concat_tables(keysteps)),
+            (layout.SHARD_EPISODES_PARQUET, pa.Table.from_pylist(rows, schema=EPISODES_SCHEMA)))}
         shard_meta = {
             "format": layout.FORMAT_NAME, "version": layout.FORMAT_VERSION,
             "config_hash": self.meta["config_hash"], "episodes": [ep.episode for ep in episodes],
-            "num_frames": frame_base, "num_keysteps": keystep_base, "num_events": event_base,
+            "num_frames": frame_base, "num_keysteps": keystep_base, "num_events": event_base, "files": files,
         }
         (path / layout.SHARD_JSON).write_text(json.dumps(shard_meta, indent=2) + "\n")
         return np.concatenate(offsets)
@@ -228,17 +234,29 @@ def _check_and_write_events(ev, a: int, chunks: tuple, first_rows: np.ndarray, e
     return None
 
 
+def write_table_file(table: pa.Table, path: Path) -> dict:
+    """Write a shard's table and return what shard.json records of it: {"bytes": size, "crc32c": CRC-32C}."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    data = sink.getvalue()
+    with open(path, "wb") as f:
+        f.write(data)
+    return {"bytes": data.size, "crc32c": google_crc32c.value(memoryview(data))}
+
+
 def _write_table_atomic(table: pa.Table, out: Path) -> None:
-    tmp = out.with_name(f".{out.name}.tmp-{socket.gethostname()}-{os.getpid()}")
-    pq.write_table(table, tmp)
-    os.replace(tmp, out)
+    tmp = temp_path(out)
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def add_to_episodes_table(root: Path, shard: Path) -> None:
-    """Merge one finished shard's rows into root/episodes.parquet, under a lock shared by this host's writers."""
+    """Merge one finished shard's rows into root/episodes.parquet, under a lock shared by the dataset's writers."""
     out = Path(root) / layout.EPISODES_PARQUET
-    with open(Path(root) / ".episodes.lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with dataset_lock(root, "episodes"):
         new = pq.read_table(shard / layout.SHARD_EPISODES_PARQUET)
         if out.exists():
             old = pq.read_table(out)
@@ -247,23 +265,27 @@ def add_to_episodes_table(root: Path, shard: Path) -> None:
         _write_table_atomic(new.sort_by("episode"), out)
 
 
+def reindex(root: Path) -> Path:
+    """`echo-data reindex`: rebuild root/episodes.parquet from the shards, refusing anything in shards/ that is
+    not a shard (a file, a folder named otherwise) as well as what rebuild_episodes_table refuses."""
+    strays = layout.stray_entries(root)
+    if strays:
+        raise DatasetError(strays[0], "is not a shard (shards are folders named shard-NNNNN)",
+                           f"move it out of {layout.shards_dir(root)}, then rerun")
+    return rebuild_episodes_table(root)
+
+
 def rebuild_episodes_table(root: Path) -> Path:
-    """Concatenate every shard's episodes.parquet into root/episodes.parquet, sorted by episode id."""
+    """Concatenate every shard's episodes.parquet into root/episodes.parquet, sorted by episode id. Refuses an
+    episode stored in two shards, a copied or renamed shard folder, and an episode in a shard it does not belong to."""
     root = Path(root)
-    tables = [pq.read_table(s / layout.SHARD_EPISODES_PARQUET) for s in sorted(layout.shards_dir(root).glob("shard-*"))]
-    table = pa.concat_tables(tables) if tables else EPISODES_SCHEMA.empty_table()
+    meta = read_dataset_json(root)
+    table = episodes_index([(p, read_parquet(p / layout.SHARD_EPISODES_PARQUET)) for p in layout.shard_dirs(root)])
+    check_placement(table, meta["episodes_per_shard"], layout.shards_dir(root))
     out = root / layout.EPISODES_PARQUET
-    with open(root / ".episodes.lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        _write_table_atomic(table.sort_by("episode"), out)
-    return out
-
-
-def _pid_alive(pid: int) -> bool:
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        with dataset_lock(root, "episodes"):
+            _write_table_atomic(table, out)
+    except OSError as exc:
+        raise os_error(exc, out) from None
+    return out

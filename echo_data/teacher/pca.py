@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from echo_data.store.errors import DatasetError
+from echo_data.store.tempnames import temp_path
 from echo_data.teacher.errors import TeacherError
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
@@ -57,9 +58,12 @@ class PcaBasis:
                 with zf.open(info, "w") as fh:
                     np.lib.format.write_array(fh, np.ascontiguousarray(getattr(self, key), np.float32),
                                               allow_pickle=False)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        tmp.write_bytes(buf.getvalue())
-        os.replace(tmp, path)
+        tmp = temp_path(path)
+        try:
+            tmp.write_bytes(buf.getvalue())
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
 
 
 def file_sha256(path: Path) -> str:
