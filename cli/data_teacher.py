@@ -5,6 +5,7 @@ from pathlib import Path
 
 import typer
 
+from cli import split_flags
 from cli.common import user_errors
 
 
@@ -36,16 +37,20 @@ def register(app: typer.Typer) -> None:
         batch_size: int = typer.Option(8, "--batch-size", help="keystep frames per forward pass (x4 shifted images)"),
         overwrite: bool = typer.Option(False, "--overwrite",
                                        help="replace features made with another model, basis or parameters"),
+        num_shards: int = split_flags.NUM_SHARDS,
+        shard_index: int = split_flags.SHARD_INDEX,
     ) -> None:
         """DINOv3 teacher features of every keystep frame, written into each shard as `teacher/features` (resumes)."""
+        from echo_data.pipeline.sharing import Split
         from echo_data.pipeline.teacher_stage import cache_teacher as run_stage
         from echo_data.teacher import TeacherConfig, TeacherError
 
         try:
             config = TeacherConfig(layers=_layers(layers), pca_dim=pca_dim, image_size=image_size)
+            split = Split(num_shards, shard_index)
             with user_errors():
                 summary = run_stage(root, weights, config, pca_file=pca, device=device, batch_size=batch_size,
-                                    overwrite=overwrite)
+                                    overwrite=overwrite, split=split)
         except TeacherError as exc:
             _usage_error(f"{exc.flag}: {exc.message}")
         except ValueError as exc:

@@ -19,9 +19,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from echo_data.pipeline.sharing import Split, Tally, claimed, refused_shards
 from echo_data.store import Dataset, DatasetError, Shard, StageConflict
+from echo_data.store.claims import dataset_lock
 from echo_data.store.layout import DATASET_JSON
 from echo_data.store.stages import begin_stage, shard_has_stage, write_shard_array
+from echo_data.store.tempnames import temp_path
+from echo_data.store.validate import check_shard_quick
 from echo_data.teacher import (FeatureExtractor, PcaBasis, Teacher, TeacherConfig, TeacherError, check_config,
                                feature_width, file_sha256, fit_basis, grid_size, load_basis, load_teacher)
 
@@ -43,11 +47,14 @@ class TeacherSummary:
     pca: str
     device: str
     seconds: float
+    shards_elsewhere: int = 0
+    split: Split = Split()
 
     def __str__(self) -> str:
-        return (f"teacher features for {self.keysteps} keysteps in {self.shards_written} shards "
-                f"({self.shards_skipped} already done), {self.grid}x{self.grid}x{self.dim} float16, PCA {self.pca}, "
-                f"{self.seconds:.1f} s on {self.device} -> {self.root}")
+        elsewhere = f", {self.shards_elsewhere} by another run" if self.shards_elsewhere else ""
+        return (f"teacher features for {self.keysteps} keysteps in {self.shards_written} shards{self.split} "
+                f"({self.shards_skipped} already done{elsewhere}), {self.grid}x{self.grid}x{self.dim} float16, "
+                f"PCA {self.pca}, {self.seconds:.1f} s on {self.device} -> {self.root}")
 
 
 def keystep_frames(shard: Shard) -> list[tuple[int, int]]:
@@ -89,9 +96,12 @@ def _copy_basis(source: Path, target: Path) -> None:
     if target.exists() and os.path.samefile(source, target):
         return
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
-    shutil.copyfile(source, tmp)
-    os.replace(tmp, target)
+    tmp = temp_path(target)
+    try:
+        shutil.copyfile(source, tmp)
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _pca_sample(ds: Dataset, config: TeacherConfig) -> list[tuple[int, int]]:
@@ -139,11 +149,14 @@ def _recorded_basis(ds: Dataset, base: dict, config: TeacherConfig, width: int) 
 
 def cache_teacher(root: Path | str, weights: str | Path | None, config: TeacherConfig = TeacherConfig(),
                   pca_file: Path | str | None = None, device: str = "cpu", batch_size: int = 8,
-                  overwrite: bool = False, progress: bool = True) -> TeacherSummary:
-    """Write `teacher/features` into every shard of the dataset at root that lacks it; finished shards are skipped.
+                  overwrite: bool = False, progress: bool = True, split: Split = Split()) -> TeacherSummary:
+    """Write `teacher/features` into every shard of the dataset at root (this machine's part of them under
+    `split`) that lacks it; finished shards are skipped, and runs started at once share the shards.
 
     weights: a DINOv3 directory or hub id. pca_file: a basis to reuse instead of fitting one. batch_size: frames
-    per forward pass (each pass runs all shifts of them, len(config.shifts) x batch_size images).
+    per forward pass (each pass runs all shifts of them, len(config.shifts) x batch_size images). The basis is
+    chosen under the dataset's lock: of runs started at once (a SLURM array), the first fits it and the others
+    reuse it. A shard that fails the quick integrity check is refused (the run ends with an error naming it).
     Raises DatasetError / StageConflict for the dataset or basis file, TeacherError for weights, layers, device.
     """
     started = time.perf_counter()
@@ -159,26 +172,38 @@ def cache_teacher(root: Path | str, weights: str | Path | None, config: TeacherC
     arrays = {FEATURES_ARRAY: "keysteps"}
     target = ds.root / PCA_FILE
 
-    if pca_file is not None:
-        basis = load_basis(Path(pca_file), width, config.pca_dim)
-        record = begin_stage(ds.root, STAGE_NAME, {**base, PCA_HASH: file_sha256(pca_file)}, arrays, overwrite)
-        _copy_basis(Path(pca_file), target)
-        source = f"given {pca_file}"
-    else:
-        found = None if overwrite else _recorded_basis(ds, base, config, width)
-        if found is None:
-            basis, source = _fit(ds, teacher, config, batch_size, progress)
-            basis.save(target)
+    grid = grid_size(teacher, config)
+    types = {FEATURES_ARRAY: {"dtype": "float16", "row_shape": [grid * grid, config.pca_dim]}}
+    with dataset_lock(ds.root, "teacher-basis"):
+        if pca_file is not None:
+            basis = load_basis(Path(pca_file), width, config.pca_dim)
+            record = begin_stage(ds.root, STAGE_NAME, {**base, PCA_HASH: file_sha256(pca_file)}, arrays, overwrite,
+                                 types)
+            _copy_basis(Path(pca_file), target)
+            source = f"given {pca_file}"
         else:
-            basis, source = found
-        record = begin_stage(ds.root, STAGE_NAME, {**base, PCA_HASH: file_sha256(target)}, arrays, overwrite)
+            found = None if overwrite else _recorded_basis(Dataset(ds.root), base, config, width)
+            if found is None:
+                basis, source = _fit(ds, teacher, config, batch_size, progress)
+                basis.save(target)
+            else:
+                basis, source = found
+            record = begin_stage(ds.root, STAGE_NAME, {**base, PCA_HASH: file_sha256(target)}, arrays, overwrite,
+                                 types)
 
     extractor = FeatureExtractor(teacher, config, basis)
-    todo = [s for s in ds.shards if not shard_has_stage(s.path, STAGE_NAME, record)]
-    grid = grid_size(teacher, config)
-    keysteps = 0
-    with tqdm(total=sum(s.keysteps.num_rows for s in todo), desc="teacher", unit="frame", disable=not progress) as bar:
-        for shard in todo:
+    mine = split.part(ds.shards)
+    keysteps = written = 0
+    tally = Tally()
+    refused: list[DatasetError] = []
+    with tqdm(total=sum(s.keysteps.num_rows for s in mine), desc="teacher", unit="frame", disable=not progress) as bar:
+        for shard in claimed(ds.root, STAGE_NAME, mine, lambda s: s.name,
+                             lambda s: shard_has_stage(s.path, STAGE_NAME, record), tally):
+            try:
+                check_shard_quick(shard, ds.meta)
+            except DatasetError as exc:
+                refused.append(exc)
+                continue
             rows = keystep_frames(shard)
             out = np.empty((len(rows), grid * grid, config.pca_dim), np.float16)
             for i in range(0, len(rows), batch_size):
@@ -187,5 +212,9 @@ def cache_teacher(root: Path | str, weights: str | Path | None, config: TeacherC
                 bar.update(len(chunk))
             write_shard_array(shard.path, FEATURES_ARRAY, out, CHUNK_ROWS, record)
             keysteps += len(rows)
-    return TeacherSummary(ds.root, len(todo), len(ds.shards) - len(todo), keysteps, grid, config.pca_dim, source,
-                          str(teacher.device), time.perf_counter() - started)
+            written += 1
+    summary = TeacherSummary(ds.root, written, tally.done_before, keysteps, grid, config.pca_dim, source,
+                             str(teacher.device), time.perf_counter() - started, tally.done_elsewhere, split)
+    if refused:
+        raise refused_shards(refused, summary)
+    return summary

@@ -19,9 +19,11 @@ from tqdm import tqdm
 from echo_data.events.volumes import VOXELS_ARRAY, episode_counts
 from echo_data.events.voxelize import VOXEL_BINS, counts_to_stored
 from echo_data.events.windows import interval_windows, keystep_windows
+from echo_data.pipeline.sharing import Split, Tally, claimed, refused_shards
 from echo_data.store import Dataset, DatasetError, EpisodeReader, Shard
 from echo_data.store.layout import ARRAYS_ZARR
 from echo_data.store.stages import begin_stage, shard_has_stage, write_shard_array
+from echo_data.store.validate import check_shard_quick
 
 STAGE_NAME = "voxelize"
 CHUNK_ROWS = 16  # volumes per chunk file: 1.5 MB at 6x128x128
@@ -78,10 +80,14 @@ class VoxelizeSummary:
     volumes: int
     events: int
     seconds: float
+    shards_elsewhere: int = 0
+    split: Split = Split()
 
     def __str__(self) -> str:
-        return (f"voxelized {self.shards_written} shards ({self.shards_skipped} already done): {self.volumes} volumes "
-                f"from {self.events} events of the written shards in {self.seconds:.1f} s -> {self.root}")
+        elsewhere = f", {self.shards_elsewhere} by another run" if self.shards_elsewhere else ""
+        return (f"voxelized {self.shards_written} shards{self.split} ({self.shards_skipped} already done{elsewhere}): "
+                f"{self.volumes} volumes from {self.events} events of the written shards in {self.seconds:.1f} s "
+                f"-> {self.root}")
 
 
 def shard_voxels(ds: Dataset, shard: Shard, config: VoxelizeConfig) -> np.ndarray:
@@ -104,24 +110,42 @@ def shard_voxels(ds: Dataset, shard: Shard, config: VoxelizeConfig) -> np.ndarra
 
 
 def voxelize_dataset(root: Path | str, config: VoxelizeConfig = VoxelizeConfig(), overwrite: bool = False,
-                     progress: bool = True) -> VoxelizeSummary:
-    """Write `voxels` into every shard of the dataset at root that lacks it; finished shards are skipped (resume).
+                     progress: bool = True, split: Split = Split()) -> VoxelizeSummary:
+    """Write `voxels` into every shard of the dataset at root (this machine's part of them under `split`) that lacks
+    it; finished shards are skipped (resume), and runs started at once share the shards (sharing.claimed).
 
     Records the stage in dataset.json; raises StageConflict if it was run with other parameters, unless overwrite
     (which deletes the old volumes first). Each shard's array appears atomically, so an interrupted run loses
-    nothing already written.
+    nothing already written. A shard that fails the quick integrity check is refused (the others are done, then
+    the run ends with an error naming the first damaged file).
     """
     started = time.perf_counter()
-    record = begin_stage(root, STAGE_NAME, asdict(config), {VOXELS_ARRAY: config.rows}, overwrite=overwrite)
     ds = Dataset(root)
-    written = skipped = volumes = events = 0
-    for shard in tqdm(ds.shards, desc="voxelize", unit="shard", disable=not progress):
-        if shard_has_stage(shard.path, STAGE_NAME, record):
-            skipped += 1
-            continue
-        voxels = shard_voxels(ds, shard, config)
-        write_shard_array(shard.path, VOXELS_ARRAY, voxels, CHUNK_ROWS, record)
-        written += 1
-        volumes += len(voxels)
-        events += sum(shard.episodes.column("num_events").to_pylist())
-    return VoxelizeSummary(ds.root, written, skipped, volumes, events, time.perf_counter() - started)
+    height, width = ds.event_size
+    record = begin_stage(root, STAGE_NAME, asdict(config), {VOXELS_ARRAY: config.rows}, overwrite=overwrite,
+                         array_types={VOXELS_ARRAY: {"dtype": "int8", "row_shape": [config.bins, height, width]}})
+    mine = split.part(ds.shards)
+    written = volumes = events = 0
+    tally = Tally()
+    refused: list[DatasetError] = []
+    with tqdm(total=len(mine), desc="voxelize", unit="shard", disable=not progress) as bar:
+        for shard in claimed(ds.root, STAGE_NAME, mine, lambda s: s.name,
+                             lambda s: shard_has_stage(s.path, STAGE_NAME, record), tally):
+            try:
+                check_shard_quick(shard, ds.meta)
+            except DatasetError as exc:
+                refused.append(exc)
+                continue
+            voxels = shard_voxels(ds, shard, config)
+            write_shard_array(shard.path, VOXELS_ARRAY, voxels, CHUNK_ROWS, record)
+            written += 1
+            volumes += len(voxels)
+            events += sum(shard.episodes.column("num_events").to_pylist())
+            bar.update(1)
+        bar.update(len(mine) - bar.n)
+    summary = VoxelizeSummary(ds.root, written, tally.done_before, volumes, events, time.perf_counter() - started,
+                              tally.done_elsewhere, split)
+    if refused:
+        raise refused_shards(refused, summary)
+    return summary
+

@@ -1,0 +1,81 @@
+"""How runs of a stage share one dataset: a fixed split of the shards over machines (`--num-shards K
+--shard-index i`, for a SLURM array or a Ray job), and claims, so that runs started at once on overlapping work
+(two terminals, a restarted job beside a slow one) each take shards the other is not working on."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator, TypeVar
+
+from echo_data.store.claims import claim
+from echo_data.store.errors import DatasetError
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Split:
+    """Machine `shard_index` of `num_shards` takes the contiguous part `part(items)` of the work."""
+
+    num_shards: int = 1
+    shard_index: int = 0
+
+    def __post_init__(self) -> None:
+        if self.num_shards < 1:
+            raise ValueError(f"--num-shards must be at least 1, got {self.num_shards}")
+        if not 0 <= self.shard_index < self.num_shards:
+            raise ValueError(f"--shard-index must be in [0, {self.num_shards - 1}] for --num-shards "
+                             f"{self.num_shards}, got {self.shard_index}")
+
+    def bounds(self, n: int) -> tuple[int, int]:
+        """[lo, hi) of this machine's part of n items; the parts of all machines cover 0..n-1 once."""
+        return self.shard_index * n // self.num_shards, (self.shard_index + 1) * n // self.num_shards
+
+    def part(self, items: list[T]) -> list[T]:
+        lo, hi = self.bounds(len(items))
+        return items[lo:hi]
+
+    def __str__(self) -> str:
+        return "" if self.num_shards == 1 else f" (part {self.shard_index} of {self.num_shards})"
+
+
+@dataclass
+class Tally:
+    """What a shared loop found: shards done before it started, and shards another run finished meanwhile."""
+
+    done_before: int = 0
+    done_elsewhere: int = 0
+
+
+def claimed(root: Path, stage: str, shards: list[T], name: Callable[[T], str], done: Callable[[T], bool],
+            tally: Tally) -> Iterator[T]:
+    """Yield each shard of `shards` that still needs `stage`, holding its claim while the caller works on it.
+
+    Shards another run holds are passed over and come last: then this run waits for each claim and yields the
+    shard only if its holder died before finishing it.
+    """
+    later = []
+    for shard in shards:
+        if done(shard):
+            tally.done_before += 1
+            continue
+        with claim(root, name(shard), stage) as mine:
+            if not mine:
+                later.append(shard)
+            elif done(shard):
+                tally.done_elsewhere += 1
+            else:
+                yield shard
+    for shard in later:
+        with claim(root, name(shard), stage, wait=True):
+            if done(shard):
+                tally.done_elsewhere += 1
+            else:
+                yield shard
+
+
+def refused_shards(refused: list[DatasetError], summary: object) -> DatasetError:
+    """The error that ends a stage run which refused damaged shards: the first problem, and what was done."""
+    first = refused[0]
+    more = f"; {len(refused) - 1} more shard(s) refused" if len(refused) > 1 else ""
+    return DatasetError(first.path, f"{first.message}{more}; the other shards were done: {summary}", first.fix)
