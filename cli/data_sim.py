@@ -5,6 +5,7 @@ from pathlib import Path
 
 import typer
 
+from cli import split_flags
 from cli.common import user_errors
 
 
@@ -25,10 +26,11 @@ def register(app: typer.Typer) -> None:
         out: Path | None = typer.Option(None, "--out", help="dataset directory (default: data/<task>_ev<ev>)"),
         workers: int = typer.Option(1, "--workers", help="local worker processes"),
         resolution: int = typer.Option(128, "--resolution", help="wrist camera and event sensor size, 32..256 px"),
-        ev: float = typer.Option(0.0, "--ev", help="exposure shift in stops (paper: 0 and -4)"),
+        ev: float = typer.Option(0.0, "--ev", min=-10.0, max=10.0,
+                                 help="exposure shift in stops, -10..10 (paper: 0 and -4)"),
         event_preset: str = typer.Option("default", "--event-preset", help="event camera model: ideal|default|noisy"),
-        num_shards: int = typer.Option(1, "--num-shards", help="split the episode range over this many machines"),
-        shard_index: int = typer.Option(0, "--shard-index", help="which part of the split this machine records"),
+        num_shards: int = split_flags.NUM_SHARDS,
+        shard_index: int = split_flags.SHARD_INDEX,
     ) -> None:
         """Scripted robosuite demos with wrist RGB, events, proprioception and keysteps (a rerun resumes)."""
         from echo_data.pipeline.generate_stage import GenerateConfig, ScaleOut, default_out, generate as run

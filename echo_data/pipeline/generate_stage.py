@@ -14,11 +14,16 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from echo_data.pipeline.sharing import Split
+from echo_data.pipeline.workers import WorkerDied, run_tasks
 from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
 from echo_data.sim.demo import DEFAULT_MAX_FRAMES, Demo, run_demo
 from echo_data.sim.env import CONTROL_HZ, MAX_RESOLUTION, MIN_RESOLUTION, SUBSTEP_US, WRIST_CAMERA, WristEnv
 from echo_data.sim.tasks import TASKS, make_task
 from echo_data.store import DatasetError, DatasetWriter, Episode
+from echo_data.store.claims import sweep_free_claims
+from echo_data.store.layout import shards_dir
+from echo_data.store.tempnames import sweep_dead_temps
 
 DEFAULT_EPISODES = 5
 MAX_ATTEMPTS = 10
@@ -98,17 +103,11 @@ class ScaleOut:
     def __post_init__(self) -> None:
         if self.workers < 1:
             raise ValueError(f"--workers must be at least 1, got {self.workers}")
-        if self.num_shards < 1:
-            raise ValueError(f"--num-shards must be at least 1, got {self.num_shards}")
-        if not 0 <= self.shard_index < self.num_shards:
-            raise ValueError(f"--shard-index must be in [0, {self.num_shards - 1}] for --num-shards "
-                             f"{self.num_shards}, got {self.shard_index}")
+        Split(self.num_shards, self.shard_index)  # checks the split flags
 
     def episodes(self, num_episodes: int) -> list[int]:
         """This machine's episode ids."""
-        lo = self.shard_index * num_episodes // self.num_shards
-        hi = (self.shard_index + 1) * num_episodes // self.num_shards
-        return list(range(lo, hi))
+        return list(range(*Split(self.num_shards, self.shard_index).bounds(num_episodes)))
 
 
 @dataclass(frozen=True)
@@ -122,6 +121,8 @@ class EpisodeOutcome:
     frames: int = 0
     events: int = 0
     samples: int = 0
+    claimed_elsewhere: bool = False  # another run holds the episode's shard: nothing was recorded
+    done_elsewhere: bool = False  # another run stored it meanwhile
 
 
 class EpisodeRecorder:
@@ -171,11 +172,19 @@ def _init_worker(config: GenerateConfig, out: Path) -> None:
     _Worker.writer = _open_writer(config, out)
 
 
-def _record_and_write(episode: int) -> EpisodeOutcome:
-    ep, outcome = _Worker.recorder.record(episode)
-    if ep is not None:
-        _Worker.writer.write_shard([ep])
-    return outcome
+def _record_and_write(task: tuple[int, bool]) -> EpisodeOutcome:
+    """Record and store one episode while holding its shard's claim; (episode, wait): wait for another run's claim
+    instead of passing the episode over."""
+    episode, wait = task
+    with _Worker.writer.claim(episode, wait) as mine:
+        if not mine:
+            return EpisodeOutcome(episode, 0, False, claimed_elsewhere=True)
+        if not _Worker.writer.pending([episode]):
+            return EpisodeOutcome(episode, 0, False, done_elsewhere=True)
+        ep, outcome = _Worker.recorder.record(episode)
+        if ep is not None:
+            _Worker.writer.write_shard([ep])
+        return outcome
 
 
 @dataclass
@@ -191,9 +200,13 @@ class GenerateSummary:
     samples: int = 0
     seconds: float = 0.0
     unrecorded: list[int] = field(default_factory=list)
+    elsewhere: int = 0
+    died: list[WorkerDied] = field(default_factory=list)
 
     def add(self, o: EpisodeOutcome) -> None:
-        if o.stored:
+        if o.done_elsewhere:
+            self.elsewhere += 1
+        elif o.stored:
             self.stored += 1
             self.failed_attempts += o.attempts - 1
             self.frames += o.frames
@@ -205,6 +218,7 @@ class GenerateSummary:
 
     def __str__(self) -> str:
         skipped = f", {self.skipped} already there" if self.skipped else ""
+        skipped += f", {self.elsewhere} by another run" if self.elsewhere else ""
         return (f"generated {self.stored} episode{'' if self.stored == 1 else 's'}{skipped} "
                 f"({self.failed_attempts} failed attempts retried), "
                 f"{self.frames} frames, {self.events} events from {self.samples} renders in {self.seconds:.1f} s "
@@ -221,29 +235,48 @@ def generate(config: GenerateConfig, out: Path, scale: ScaleOut = ScaleOut(), pr
     start = time.perf_counter()
     bar = tqdm(total=len(todo), desc=f"generate {config.task}", unit="ep", disable=not progress or not todo)
     try:
-        for outcome in _run(config, out, todo, scale.workers):
-            summary.add(outcome)
-            bar.set_postfix(failed=summary.failed_attempts, events=summary.events, refresh=False)
-            bar.update(1)
+        later = []  # episodes another run was recording: waited for at the end, recorded if it died first
+        for wait, episodes in ((False, todo), (True, later)):
+            for episode, outcome in _run(config, out, [(e, wait) for e in episodes], scale.workers):
+                if isinstance(outcome, WorkerDied):
+                    summary.died.append(outcome)
+                elif outcome.claimed_elsewhere:
+                    later.append(episode)
+                    continue
+                else:
+                    summary.add(outcome)
+                bar.set_postfix(failed=summary.failed_attempts, events=summary.events, refresh=False)
+                bar.update(1)
     finally:
         bar.close()
         summary.seconds = time.perf_counter() - start
+        for directory in (out, shards_dir(out)):  # temps and claims of workers stopped mid-write (Ctrl-C)
+            sweep_dead_temps(directory)
+        sweep_free_claims(out)
         writer.finish()
+    if summary.died:
+        first = summary.died[0]
+        others = f" (and {len(summary.died) - 1} more episodes the same way)" if len(summary.died) > 1 else ""
+        raise DatasetError(out, f"episode {first.task[0]}: its worker process died before storing it ({first.how()})"
+                                f"{others}; {summary}",
+                           "the other episodes are stored; rerun the same command to record the rest, with fewer "
+                           "--workers if memory ran out")
     if summary.unrecorded:
         raise DatasetError(out, f"episodes {summary.unrecorded} failed all {config.max_attempts} scripted attempts "
                                 f"({summary})", "the other episodes are stored; rerun with another --seed")
     return summary
 
 
-def _run(config: GenerateConfig, out: Path, todo: list[int], workers: int):
+def _run(config: GenerateConfig, out: Path, todo: list[tuple[int, bool]], workers: int):
+    """(episode, EpisodeOutcome or WorkerDied) for each task, in this process or `workers` worker processes."""
     if not todo:
         return
     if workers == 1 or len(todo) == 1:
         _init_worker(config, out)
-        for episode in todo:
-            yield _record_and_write(episode)
+        for task in todo:
+            yield task[0], _record_and_write(task)
         return
     # spawn: every worker opens its own MuJoCo/EGL context; forked GL state is not safe to share.
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(config, out)) as pool:
-        yield from pool.imap_unordered(_record_and_write, todo)
+    for task, outcome in run_tasks(ctx, min(workers, len(todo)), _init_worker, (config, out), _record_and_write, todo):
+        yield task[0], outcome

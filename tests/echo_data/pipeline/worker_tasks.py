@@ -1,0 +1,16 @@
+"""Tasks for the worker tests, in a module that imports nothing heavy (every spawned worker imports it)."""
+import os
+import signal
+
+
+def init(offset):
+    os.environ["TEST_OFFSET"] = str(offset)
+
+
+def square_or_die(task):
+    """Dies by SIGKILL on task 3 (as the out-of-memory killer would), raises on task -1."""
+    if task == 3:
+        os.kill(os.getpid(), signal.SIGKILL)
+    if task == -1:
+        raise ValueError("task -1 cannot be done")
+    return task * task + int(os.environ["TEST_OFFSET"]), os.getpid()
