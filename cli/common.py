@@ -2,17 +2,36 @@
 from __future__ import annotations
 
 import contextlib
+from pathlib import Path
 
 import typer
 
-from echo_data.store.errors import DatasetError
+from echo_data.store.errors import RESUME, DatasetError, os_error
+
+INTERRUPTED = 130  # the shell's code for a command ended by Ctrl-C
 
 
 @contextlib.contextmanager
 def user_errors():
-    """Print a DatasetError as `error: <file>: <what> (<fix>)` and exit 1, without a traceback."""
+    """Print a DatasetError, or an operating system error (disk full, no permission, a file in the way), as
+    `error: <file>: <what> (<fix>)` and exit 1; Ctrl-C as one line and exit 130. No traceback."""
     try:
         yield
     except DatasetError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(1)
+    except OSError as exc:
+        typer.echo(f"error: {exc if exc.filename is None and exc.errno is None else os_error(exc)}", err=True)
+        raise typer.Exit(1)
+    except KeyboardInterrupt:
+        typer.echo(f"error: interrupted ({RESUME})", err=True)
+        raise typer.Exit(INTERRUPTED)
+
+
+def output_folder_exists(out: Path, flag: str = "--out") -> None:
+    """Refuse an output file whose folder does not exist (a video writer would fail without a word): one `error:`
+    line, exit 2."""
+    folder = Path(out).parent
+    if not folder.is_dir():
+        typer.echo(f"error: {flag}: {out}: no folder {folder} (create it first, or choose another {flag})", err=True)
+        raise typer.Exit(2)

@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from cli.common import user_errors
+from cli.common import output_folder_exists, user_errors
 
 
 def _usage_error(message: str) -> None:
@@ -70,6 +70,7 @@ def register(app: typer.Typer) -> None:
 
         if out.suffix.lower() != ".mcap":
             _usage_error(f"--out: {out}: use a .mcap file name")
+        output_folder_exists(out)
         with user_errors():
             counts = export_episode(root, episode, out, ExportConfig(packet_us=packet_us))
         typer.echo(f"wrote {out}: episode {episode}, {counts[IMAGE_TOPIC]} frames, {counts[EVENTS_TOPIC]} event packets, "

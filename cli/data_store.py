@@ -6,22 +6,26 @@ from pathlib import Path
 
 import typer
 
-from cli.common import user_errors
+from cli.common import output_folder_exists, user_errors
 
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    def validate(root: Path = typer.Argument(..., help="dataset directory")) -> None:
-        """Check a dataset against format v1; one line per problem, exit 1 if any."""
+    def validate(root: Path = typer.Argument(..., help="dataset directory"),
+                 quick: bool = typer.Option(False, "--quick", help="sizes and types only: every chunk and table "
+                                                                   "file present with its size, no data read")) -> None:
+        """Check a dataset against format v1 and every chunk against its checksum; one line per problem, exit 1 if any."""
         from echo_data.store.validate import validate_dataset
 
-        problems = validate_dataset(root)
+        with user_errors():
+            problems = validate_dataset(root, quick=quick, progress=True)
         for problem in problems:
             typer.echo(str(problem))
         if problems:
             typer.echo(f"{len(problems)} problem(s) in {root}", err=True)
             raise typer.Exit(1)
-        typer.echo(f"ok: {root} is a valid format v1 dataset")
+        depth = "sizes and types checked; run without --quick to verify every checksum" if quick else "checksums verified"
+        typer.echo(f"ok: {root} is a valid format v1 dataset ({depth})")
 
     @app.command()
     def info(root: Path = typer.Argument(..., help="dataset directory"),
@@ -57,6 +61,7 @@ def register(app: typer.Typer) -> None:
 
         if out.suffix.lower() not in (".png", ".mp4"):
             raise typer.BadParameter(f"{out}: use a .png or .mp4 file name", param_hint="--out")
+        output_folder_exists(out)
         with user_errors():
             ep = Dataset(root).episode(episode)
             if out.suffix.lower() == ".mp4":
@@ -70,9 +75,9 @@ def register(app: typer.Typer) -> None:
     def reindex(root: Path = typer.Argument(..., help="dataset directory")) -> None:
         """Rebuild episodes.parquet from the shards."""
         from echo_data.store import Dataset
-        from echo_data.store.writer import rebuild_episodes_table
+        from echo_data.store.writer import reindex as run_reindex
 
         with user_errors():
-            Dataset(root)
-            path = rebuild_episodes_table(root)
-        typer.echo(f"wrote {path}")
+            path = run_reindex(root)
+            n = Dataset(root).episodes.num_rows
+        typer.echo(f"wrote {path} ({n} episodes)")

@@ -325,6 +325,7 @@ def list_topics(files: list[Path]) -> tuple[dict[str, str], dict[str, int]]:
     the summaries (or a full read where missing)."""
     topics: dict[str, str] = {}
     counts: dict[str, int] = {}
+    cut_early = None  # (path, ReadStats) of a file cut before any definition in it
     for path in files:
         with open(path, "rb") as f:
             summary = None
@@ -351,6 +352,14 @@ def list_topics(files: list[Path]) -> tuple[dict[str, str], dict[str, int]]:
                     topics.setdefault(record.topic, schemas[record.schema_id])
             if stats.bytes_read == 0:
                 raise DatasetError(path, stats.error, "give a recording made with ros2 bag record -s mcap, or its folder")
+            if not stats.complete and not any(schemas):
+                cut_early = cut_early or (path, stats)
+    if not topics and cut_early:  # nothing to import: say why, not that the event topic is missing
+        path, stats = cut_early
+        what = f"its first {stats.cut_record_kind.lower() or 'record'}"
+        raise DatasetError(path, f"truncated: the file ends after {stats.size} bytes, inside {what}"
+                                 f"{f' of {stats.cut_record_bytes} bytes' if stats.cut_record_bytes else ''}, "
+                                 "so it holds no complete message", "the recorder was stopped early: give the complete file")
     return topics, counts
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import torch
 import transformers
+from safetensors import SafetensorError
 from transformers import DINOv3ViTConfig, DINOv3ViTModel
 from transformers.utils import cached_file
 
@@ -159,8 +160,9 @@ def load_teacher(weights: str | Path | None, device: str = "cpu") -> Teacher:
     try:
         model, info = DINOv3ViTModel.from_pretrained(name, config=config, local_files_only=local,
                                                      dtype=torch.float32, output_loading_info=True)
-    except (OSError, ValueError) as exc:
-        raise TeacherError("--weights", f"{name}: could not load the weights: {str(exc).splitlines()[0]}")
+    except (OSError, ValueError, SafetensorError) as exc:  # SafetensorError: a truncated or garbage weights file
+        raise TeacherError("--weights", f"{name}: could not load the weights ({str(exc).splitlines()[0]}); the file "
+                                        "is truncated or not a checkpoint: download it again")
     # transformers fills missing weights with random values: a silently random teacher. The mask token is only
     # used for masked pretraining, never here.
     missing = [k for k in info.get("missing_keys") or [] if not k.endswith("mask_token")]
