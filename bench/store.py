@@ -1,19 +1,24 @@
 """Format v1 store vs a plain numpy memmap over the same bytes, in the same run.
 
 Prints episode write MB/s, random event-window reads/s (~100k events each) and random RGB frame reads/s for both,
-and their ratio (ours / memmap). Usage: python bench/store.py [--episodes 6] [--frames 200] [--events 2000000]
+and their ratio (ours / memmap). Then what integrity costs: the CRC-32C of every chunk against the whole write
+(and what sha256, the usual manifest hash, would cost instead), and `echo-data validate` in both depths against
+reading every file of the dataset once. Usage: python bench/store.py [--episodes 6] [--frames 200] [--events 2000000]
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
+import google_crc32c
 import numpy as np
 
 from echo_data.store import Dataset, DatasetWriter, Episode, EventArrays
+from echo_data.store.validate import validate_dataset
 
 
 def random_episode(eid: int, frames: int, n_events: int, size: int, rng: np.random.Generator) -> Episode:
@@ -46,6 +51,29 @@ def timed(fn, n: int) -> float:
     return n / (time.perf_counter() - start)
 
 
+def best_seconds(fn, repeats: int = 3) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def integrity_costs(root: Path, write_s: float) -> list[tuple[str, float, float]]:
+    """(measure, ours, baseline) rows: checksums within the write, and validate against one read of every file."""
+    files = [p for p in sorted(root.rglob("*")) if p.is_file()]
+    chunks = [p.read_bytes() for p in files if "/c/" in p.as_posix()]
+    crc = best_seconds(lambda: [google_crc32c.value(c) for c in chunks])
+    sha = best_seconds(lambda: [hashlib.sha256(c).digest() for c in chunks])
+    read = best_seconds(lambda: [p.read_bytes() for p in files])
+    full = best_seconds(lambda: validate_dataset(root))
+    quick = best_seconds(lambda: validate_dataset(root, quick=True))
+    mib = sum(p.stat().st_size for p in files) / 2**20
+    return [("CRC-32C s / write s", crc, write_s), ("sha256 s / CRC-32C s", sha, crc),
+            ("validate MB/s / read all", mib / full, mib / read), ("validate --quick s / read all", quick, read)]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--episodes", type=int, default=6)
@@ -63,7 +91,8 @@ def main() -> None:
         writer = DatasetWriter(work / "ds", {"bench": 1}, (args.size, args.size), (args.size, args.size))
         for ep in episodes:
             writer.write_shard([ep])
-        ours_write = nbytes / 2**20 / (time.perf_counter() - start)
+        write_s = time.perf_counter() - start
+        ours_write = nbytes / 2**20 / write_s
         (work / "mm").mkdir()
         start = time.perf_counter()
         maps = [write_memmap(work / "mm", ep) for ep in episodes]
@@ -90,6 +119,8 @@ def main() -> None:
         ours_frame = timed(lambda i: readers[frames[i][0]].frame(frames[i][1]), len(frames))
         base_frame = timed(lambda i: np.array(maps[frames[i][0]]["rgb"][frames[i][1]]), len(frames))
         window_events = np.mean([len(ours_window(i)) for i in range(50)])
+        writer.finish()
+        integrity = integrity_costs(work / "ds", write_s)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -100,6 +131,9 @@ def main() -> None:
                              ("event windows /s", ours_win, base_win),
                              ("rgb frames /s", ours_frame, base_frame)):
         print(f"{name:<28}{ours:>12.1f}{base:>12.1f}{ours / base:>8.2f}")
+    print(f"{'integrity':<28}{'ours':>12}{'baseline':>12}{'ratio':>8}")
+    for name, ours, base in integrity:
+        print(f"{name:<28}{ours:>12.3f}{base:>12.3f}{ours / base:>8.2f}")
 
 
 if __name__ == "__main__":

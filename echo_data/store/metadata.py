@@ -38,6 +38,15 @@ DATASET_JSON_SCHEMA = {
                     "params_hash": {"type": "string"},
                     "arrays": {"type": "object", "additionalProperties": {"enum": ["keysteps", "frames"]},
                                "description": "array path -> the table its rows follow"},
+                    "array_types": {
+                        "type": "object",
+                        "description": "array path -> its dtype and its shape after the row axis (checked by validate)",
+                        "additionalProperties": {
+                            "type": "object", "required": ["dtype", "row_shape"],
+                            "properties": {"dtype": {"type": "string"},
+                                           "row_shape": {"type": "array", "items": {"type": "integer", "minimum": 0}}},
+                        },
+                    },
                 },
             },
         },
