@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import contextlib
-from pathlib import Path
 
 import typer
 
@@ -27,11 +26,3 @@ def user_errors():
         typer.echo(f"error: interrupted ({RESUME})", err=True)
         raise typer.Exit(INTERRUPTED)
 
-
-def output_folder_exists(out: Path, flag: str = "--out") -> None:
-    """Refuse an output file whose folder does not exist (a video writer would fail without a word): one `error:`
-    line, exit 2."""
-    folder = Path(out).parent
-    if not folder.is_dir():
-        typer.echo(f"error: {flag}: {out}: no folder {folder} (create it first, or choose another {flag})", err=True)
-        raise typer.Exit(2)
