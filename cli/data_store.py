@@ -15,16 +15,22 @@ def register(app: typer.Typer) -> None:
                  quick: bool = typer.Option(False, "--quick", help="sizes and types only: every chunk and table "
                                                                    "file present with its size, no data read")) -> None:
         """Check a dataset against format v1 and every chunk against its checksum; one line per problem, exit 1 if any."""
-        from echo_data.store.validate import validate_dataset
+        from echo_data.store.validate import arrays_without_checksums, validate_dataset
 
         with user_errors():
             problems = validate_dataset(root, quick=quick, progress=True)
+            unchecked = [] if quick or problems else arrays_without_checksums(root)
         for problem in problems:
             typer.echo(str(problem))
         if problems:
             typer.echo(f"{len(problems)} problem(s) in {root}", err=True)
             raise typer.Exit(1)
-        depth = "sizes and types checked; run without --quick to verify every checksum" if quick else "checksums verified"
+        if quick:
+            depth = "sizes and types checked; run without --quick to verify every checksum"
+        elif unchecked:
+            depth = f"checksums verified, but {len(unchecked)} arrays have none (e.g. {unchecked[0]}): only their sizes"
+        else:
+            depth = "every checksum verified"
         typer.echo(f"ok: {root} is a valid format v1 dataset ({depth})")
 
     @app.command()

@@ -3,12 +3,15 @@
 (two terminals, a restarted job beside a slow one) each take shards the other is not working on."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator, TypeVar
 
+from echo_data.store import Dataset, Shard
 from echo_data.store.claims import claim
 from echo_data.store.errors import DatasetError
+from echo_data.store.stages import shard_has_stage
+from echo_data.store.validate import check_shard_quick
 
 T = TypeVar("T")
 
@@ -41,10 +44,12 @@ class Split:
 
 @dataclass
 class Tally:
-    """What a shared loop found: shards done before it started, and shards another run finished meanwhile."""
+    """What a shared loop found: shards done before it started, shards another run finished meanwhile, and the
+    errors of the shards it refused as damaged."""
 
     done_before: int = 0
     done_elsewhere: int = 0
+    refused: list[DatasetError] = field(default_factory=list)
 
 
 def claimed(root: Path, stage: str, shards: list[T], name: Callable[[T], str], done: Callable[[T], bool],
@@ -74,8 +79,22 @@ def claimed(root: Path, stage: str, shards: list[T], name: Callable[[T], str], d
                 yield shard
 
 
-def refused_shards(refused: list[DatasetError], summary: object) -> DatasetError:
-    """The error that ends a stage run which refused damaged shards: the first problem, and what was done."""
-    first = refused[0]
-    more = f"; {len(refused) - 1} more shard(s) refused" if len(refused) > 1 else ""
-    return DatasetError(first.path, f"{first.message}{more}; the other shards were done: {summary}", first.fix)
+def stage_shards(ds: Dataset, stage: str, record: dict, split: Split, tally: Tally) -> Iterator[Shard]:
+    """This run's part of the dataset's shards that still lack `stage` (its record from begin_stage), each claimed
+    while the caller works on it and passed by the quick integrity check; damaged ones go to tally.refused."""
+    for shard in claimed(ds.root, stage, split.part(ds.shards), lambda s: s.name,
+                         lambda s: shard_has_stage(s.path, stage, record), tally):
+        try:
+            check_shard_quick(shard, ds.meta)
+        except DatasetError as exc:
+            tally.refused.append(exc)
+            continue
+        yield shard
+
+
+def check_refused(tally: Tally, summary: object) -> None:
+    """End a stage run that refused damaged shards with an error: the first problem, and what was done."""
+    if tally.refused:
+        first = tally.refused[0]
+        more = f"; {len(tally.refused) - 1} more shard(s) refused" if len(tally.refused) > 1 else ""
+        raise DatasetError(first.path, f"{first.message}{more}; the other shards were done: {summary}", first.fix)

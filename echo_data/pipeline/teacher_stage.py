@@ -19,13 +19,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from echo_data.pipeline.sharing import Split, Tally, claimed, refused_shards
+from echo_data.pipeline.sharing import Split, Tally, check_refused, stage_shards
 from echo_data.store import Dataset, DatasetError, Shard, StageConflict
 from echo_data.store.claims import dataset_lock
 from echo_data.store.layout import DATASET_JSON
 from echo_data.store.stages import begin_stage, shard_has_stage, write_shard_array
-from echo_data.store.tempnames import temp_path
-from echo_data.store.validate import check_shard_quick
+from echo_data.store.tempnames import replacing
 from echo_data.teacher import (FeatureExtractor, PcaBasis, Teacher, TeacherConfig, TeacherError, check_config,
                                feature_width, file_sha256, fit_basis, grid_size, load_basis, load_teacher)
 
@@ -96,12 +95,8 @@ def _copy_basis(source: Path, target: Path) -> None:
     if target.exists() and os.path.samefile(source, target):
         return
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(target)
-    try:
+    with replacing(target) as tmp:
         shutil.copyfile(source, tmp)
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _pca_sample(ds: Dataset, config: TeacherConfig) -> list[tuple[int, int]]:
@@ -192,18 +187,11 @@ def cache_teacher(root: Path | str, weights: str | Path | None, config: TeacherC
                                  types)
 
     extractor = FeatureExtractor(teacher, config, basis)
-    mine = split.part(ds.shards)
+    todo = [s for s in split.part(ds.shards) if not shard_has_stage(s.path, STAGE_NAME, record)]
     keysteps = written = 0
     tally = Tally()
-    refused: list[DatasetError] = []
-    with tqdm(total=sum(s.keysteps.num_rows for s in mine), desc="teacher", unit="frame", disable=not progress) as bar:
-        for shard in claimed(ds.root, STAGE_NAME, mine, lambda s: s.name,
-                             lambda s: shard_has_stage(s.path, STAGE_NAME, record), tally):
-            try:
-                check_shard_quick(shard, ds.meta)
-            except DatasetError as exc:
-                refused.append(exc)
-                continue
+    with tqdm(total=sum(s.keysteps.num_rows for s in todo), desc="teacher", unit="frame", disable=not progress) as bar:
+        for shard in stage_shards(ds, STAGE_NAME, record, split, tally):
             rows = keystep_frames(shard)
             out = np.empty((len(rows), grid * grid, config.pca_dim), np.float16)
             for i in range(0, len(rows), batch_size):
@@ -215,6 +203,5 @@ def cache_teacher(root: Path | str, weights: str | Path | None, config: TeacherC
             written += 1
     summary = TeacherSummary(ds.root, written, tally.done_before, keysteps, grid, config.pca_dim, source,
                              str(teacher.device), time.perf_counter() - started, tally.done_elsewhere, split)
-    if refused:
-        raise refused_shards(refused, summary)
+    check_refused(tally, summary)
     return summary

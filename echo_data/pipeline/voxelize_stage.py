@@ -19,11 +19,10 @@ from tqdm import tqdm
 from echo_data.events.volumes import VOXELS_ARRAY, episode_counts
 from echo_data.events.voxelize import VOXEL_BINS, counts_to_stored
 from echo_data.events.windows import interval_windows, keystep_windows
-from echo_data.pipeline.sharing import Split, Tally, claimed, refused_shards
+from echo_data.pipeline.sharing import Split, Tally, check_refused, stage_shards
 from echo_data.store import Dataset, DatasetError, EpisodeReader, Shard
 from echo_data.store.layout import ARRAYS_ZARR
-from echo_data.store.stages import begin_stage, shard_has_stage, write_shard_array
-from echo_data.store.validate import check_shard_quick
+from echo_data.store.stages import begin_stage, write_shard_array
 
 STAGE_NAME = "voxelize"
 CHUNK_ROWS = 16  # volumes per chunk file: 1.5 MB at 6x128x128
@@ -124,28 +123,18 @@ def voxelize_dataset(root: Path | str, config: VoxelizeConfig = VoxelizeConfig()
     height, width = ds.event_size
     record = begin_stage(root, STAGE_NAME, asdict(config), {VOXELS_ARRAY: config.rows}, overwrite=overwrite,
                          array_types={VOXELS_ARRAY: {"dtype": "int8", "row_shape": [config.bins, height, width]}})
-    mine = split.part(ds.shards)
     written = volumes = events = 0
     tally = Tally()
-    refused: list[DatasetError] = []
-    with tqdm(total=len(mine), desc="voxelize", unit="shard", disable=not progress) as bar:
-        for shard in claimed(ds.root, STAGE_NAME, mine, lambda s: s.name,
-                             lambda s: shard_has_stage(s.path, STAGE_NAME, record), tally):
-            try:
-                check_shard_quick(shard, ds.meta)
-            except DatasetError as exc:
-                refused.append(exc)
-                continue
+    with tqdm(total=len(split.part(ds.shards)), desc="voxelize", unit="shard", disable=not progress) as bar:
+        for shard in stage_shards(ds, STAGE_NAME, record, split, tally):
             voxels = shard_voxels(ds, shard, config)
             write_shard_array(shard.path, VOXELS_ARRAY, voxels, CHUNK_ROWS, record)
             written += 1
             volumes += len(voxels)
             events += sum(shard.episodes.column("num_events").to_pylist())
             bar.update(1)
-        bar.update(len(mine) - bar.n)
     summary = VoxelizeSummary(ds.root, written, tally.done_before, volumes, events, time.perf_counter() - started,
                               tally.done_elsewhere, split)
-    if refused:
-        raise refused_shards(refused, summary)
+    check_refused(tally, summary)
     return summary
 

@@ -3,13 +3,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from functools import cache
 from pathlib import Path
 
 from echo_data.store.errors import DatasetError
 from echo_data.store.layout import DATASET_JSON, FORMAT_NAME, FORMAT_VERSION
-from echo_data.store.tempnames import temp_path
+from echo_data.store.tempnames import replacing
 
 DATASET_JSON_SCHEMA = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -79,13 +78,8 @@ def config_differences(old: dict, new: dict) -> list[tuple[str, str, str]]:
 
 def atomic_write_text(path: Path, text: str) -> None:
     """Write via a temp file in the same directory and rename, so readers never see half a file."""
-    path = Path(path)
-    tmp = temp_path(path)
-    try:
+    with replacing(path) as tmp:
         tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 @cache

@@ -7,11 +7,13 @@ hosts, whose processes cannot be checked from here, are left alone).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
 import socket
 from pathlib import Path
+from typing import Iterator
 
 _MARK = ".tmp-"
 
@@ -20,6 +22,17 @@ def temp_path(final: Path | str) -> Path:
     """Where `final` is written before it is renamed into place."""
     final = Path(final)
     return final.with_name(f".{final.name}{_MARK}{socket.gethostname()}-{os.getpid()}")
+
+
+@contextlib.contextmanager
+def replacing(final: Path | str) -> Iterator[Path]:
+    """A temp path to write `final`'s new content to: renamed onto `final` when the block ends, removed if it raises."""
+    tmp = temp_path(final)
+    try:
+        yield tmp
+        os.replace(tmp, final)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _owner(name: str, host: str) -> int | None:

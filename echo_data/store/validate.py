@@ -70,6 +70,19 @@ def validate_dataset(root: Path | str, quick: bool = False, progress: bool = Fal
     return problems
 
 
+def arrays_without_checksums(root: Path | str) -> list[Path]:
+    """The raw arrays whose chunks carry no CRC-32C (written before the format had them): validate can check only
+    their sizes."""
+    out = []
+    for path in layout.shard_dirs(Path(root)):
+        shard = Shard(path)
+        for name in shard.array_names():
+            arr, problem = _open_array(shard, name)
+            if problem is None and arr.raw and not arr.checksummed:
+                out.append(path / layout.ARRAYS_ZARR / name)
+    return out
+
+
 def check_shard_quick(shard: Shard, meta: dict, stage_arrays: bool = False) -> None:
     """Raise DatasetError for the first problem the quick check finds in the shard's own arrays and tables (and its
     stage arrays, with stage_arrays): what a stage runs before it reads a shard."""

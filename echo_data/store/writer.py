@@ -21,7 +21,7 @@ from echo_data.store.errors import DatasetError, os_error
 from echo_data.store.index import check_placement, episodes_index, read_parquet
 from echo_data.store.metadata import config_differences, new_dataset_meta, read_dataset_json
 from echo_data.store.tables import EPISODES_SCHEMA, keysteps_table, steps_table
-from echo_data.store.tempnames import sweep_dead_temps, temp_path
+from echo_data.store.tempnames import replacing, sweep_dead_temps, temp_path
 
 WRITE_THREADS = min(4, os.cpu_count() or 1)  # checks and chunk writes of a shard (numpy and file writes free the GIL)
 
@@ -245,12 +245,8 @@ def write_table_file(table: pa.Table, path: Path) -> dict:
 
 
 def _write_table_atomic(table: pa.Table, out: Path) -> None:
-    tmp = temp_path(out)
-    try:
+    with replacing(out) as tmp:
         pq.write_table(table, tmp)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def add_to_episodes_table(root: Path, shard: Path) -> None:

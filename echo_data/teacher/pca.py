@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,7 @@ import numpy as np
 import torch
 
 from echo_data.store.errors import DatasetError
-from echo_data.store.tempnames import temp_path
+from echo_data.store.tempnames import replacing
 from echo_data.teacher.errors import TeacherError
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
@@ -58,12 +57,8 @@ class PcaBasis:
                 with zf.open(info, "w") as fh:
                     np.lib.format.write_array(fh, np.ascontiguousarray(getattr(self, key), np.float32),
                                               allow_pickle=False)
-        tmp = temp_path(path)
-        try:
+        with replacing(path) as tmp:
             tmp.write_bytes(buf.getvalue())
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
 
 
 def file_sha256(path: Path) -> str:

@@ -344,3 +344,22 @@ def test_full_disk_loses_nothing_and_a_rerun_completes(source, tmp_path):
     assert snapshot(root) == before and not [p for p in root.rglob(".*tmp-*")]
     code, _, _ = run(["voxelize", str(root)])
     assert code == 0 and run(["validate", str(root)])[0] == 0
+
+
+def test_arrays_without_checksums_are_size_checked_and_the_ok_line_says_so(source, tmp_path):
+    """A raw array as plain zarr writes it (no crc32c codec) still validates and reads, and validate says that only
+    its sizes could be checked."""
+    import zarr
+
+    from echo_data.store import Dataset
+
+    root = Path(shutil.copytree(source, tmp_path / "ds"))
+    values = np.arange(1, 25, dtype=np.int16)
+    zarr.open_group(str(root / Z0), mode="a").create_array("extra", shape=(24,), dtype="int16", chunks=(16,),
+                                                           compressors=None, filters=None)[:] = values
+    result = CliRunner().invoke(app, ["validate", str(root)])
+    assert result.exit_code == 0
+    assert result.stdout.strip() == (f"ok: {root} is a valid format v1 dataset (checksums verified, but 1 arrays have "
+                                     f"none (e.g. {root / Z0 / 'extra'}): only their sizes)")
+    assert np.array_equal(Dataset(root).shards[0].array("extra").read(), values)
+    assert CliRunner().invoke(app, ["validate", str(source)]).stdout.strip().endswith("(every checksum verified)")

@@ -66,13 +66,20 @@ def test_a_killed_worker_ends_generate_with_an_error_naming_its_episode_and_the_
     assert Dataset(out).episode_ids == [0, 1] and validate_dataset(out) == []
 
 
+def cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except FileNotFoundError:  # it ended meanwhile
+        return b""
+
+
 def workers_of(pid: int, timeout: float = 120) -> list[int]:
     """The worker processes of `pid` once two have started (the resource tracker aside)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         children = [int(c) for task in Path(f"/proc/{pid}/task").iterdir()
                     for c in (task / "children").read_text().split()]
-        found = [c for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+        found = [c for c in children if b"spawn_main" in cmdline(c)]
         if len(found) == 2:
             return found
         time.sleep(0.02)
