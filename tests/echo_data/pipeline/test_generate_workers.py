@@ -1,5 +1,6 @@
-"""`echo-data generate --workers 2` when a worker dies (the out-of-memory killer's SIGKILL) and on Ctrl-C: an error
-naming the episode instead of a hang, the rerun completes; Ctrl-C is one line, exit 130, no worker and no temp left."""
+"""`echo-data generate --workers 2` when workers die (the out-of-memory killer's SIGKILL) and on Ctrl-C: an error
+naming the episodes instead of a hang and nothing left that stops a rerun; Ctrl-C is one line, exit 130, no worker
+and no temp left."""
 import os
 import signal
 import subprocess
@@ -7,8 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from echo_data.pipeline.generate_stage import GenerateConfig, generate
-from echo_data.store import Dataset
+from echo_data.pipeline.generate_stage import GenerateConfig
+from echo_data.store import Dataset, DatasetWriter
 from echo_data.store.validate import validate_dataset
 
 ARGS = ["generate", "--task", "fridge", "--episodes", "2", "--resolution", "32", "--workers", "2"]
@@ -49,21 +50,29 @@ def alive(pid: int) -> bool:
     return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
 
 
-def test_a_killed_worker_ends_generate_with_an_error_naming_its_episode_and_the_rerun_completes(tmp_path):
+def test_killed_workers_end_generate_with_an_error_naming_their_episodes_and_leave_nothing_behind(tmp_path):
+    """Both workers killed while they record: the run ends at once, and leaves nothing that stops a rerun."""
     out = tmp_path / "fridge"
     proc = start(out)
     holders = claim_holders(out)
-    os.kill(holders[1], signal.SIGKILL)
-    _, err = proc.communicate(timeout=300)
+    for pid in holders.values():
+        os.kill(pid, signal.SIGKILL)
+    _, err = proc.communicate(timeout=120)
     errors = [line for line in err.splitlines() if line.startswith("error:")]
     assert proc.returncode == 1 and len(errors) == 1 and "Traceback" not in err
-    assert errors[0].startswith(f"error: {out}: episode 1: its worker process died before storing it (killed by "
-                                "SIGKILL, as the out-of-memory killer does); generated 1 episode")
+    first = errors[0].split(": ")[2]
+    assert first in ("episode 0", "episode 1")
+    assert errors[0].startswith(f"error: {out}: {first}: its worker process died before storing it (killed by "
+                                "SIGKILL, as the out-of-memory killer does) (and 1 more episodes the same way); "
+                                "generated 0 episodes")
     assert errors[0].endswith("rerun the same command to record the rest, with fewer --workers if memory ran out)")
-    assert Dataset(out).episode_ids == [0] and not list((out / "shards").glob(".*"))  # no claim or temp left
-    summary = generate(GenerateConfig(task="fridge", episodes=2, resolution=32), out, progress=False)
-    assert (summary.stored, summary.skipped) == (1, 1)
-    assert Dataset(out).episode_ids == [0, 1] and validate_dataset(out) == []
+    assert Dataset(out).episode_ids == [] and not list((out / "shards").glob(".*"))  # no claim or temp left
+    config = GenerateConfig(task="fridge", episodes=2, resolution=32).dataset_config()
+    writer = DatasetWriter(out, config, (32, 32), (32, 32))  # what a rerun opens
+    assert writer.pending([0, 1]) == [0, 1] and validate_dataset(out) == []
+    for episode in (0, 1):  # free for the rerun: recording them again is what generate's resume tests cover
+        with writer.claim(episode) as mine:
+            assert mine
 
 
 def cmdline(pid: int) -> bytes:
