@@ -22,8 +22,7 @@ from echo_data.sim.env import CONTROL_HZ, MAX_RESOLUTION, MIN_RESOLUTION, SUBSTE
 from echo_data.sim.tasks import TASKS, make_task
 from echo_data.store import DatasetError, DatasetWriter, Episode
 from echo_data.store.claims import sweep_free_claims
-from echo_data.store.layout import shards_dir
-from echo_data.store.tempnames import sweep_dead_temps
+from echo_data.store.tempnames import sweep_dataset_temps
 
 DEFAULT_EPISODES = 5
 MAX_ATTEMPTS = 10
@@ -250,8 +249,7 @@ def generate(config: GenerateConfig, out: Path, scale: ScaleOut = ScaleOut(), pr
     finally:
         bar.close()
         summary.seconds = time.perf_counter() - start
-        for directory in (out, shards_dir(out)):  # temps and claims of workers stopped mid-write (Ctrl-C)
-            sweep_dead_temps(directory)
+        sweep_dataset_temps(out)  # temps and claims of workers stopped mid-write (Ctrl-C)
         sweep_free_claims(out)
         writer.finish()
     if summary.died:

@@ -12,7 +12,7 @@ from echo_data.store.arrays import STAGE_ATTR, RowArray, write_array
 from echo_data.store.claims import dataset_lock
 from echo_data.store.errors import StageConflict, os_error
 from echo_data.store.metadata import params_hash, read_dataset_json, write_dataset_json
-from echo_data.store.tempnames import sweep_dead_temps, temp_path
+from echo_data.store.tempnames import sweep_dataset_temps, sweep_dead_temps, temp_path
 
 HASH_ATTR = "echo_params_hash"
 
@@ -33,8 +33,7 @@ def begin_stage(root: Path | str, name: str, params: dict, arrays: dict[str, str
         record["array_types"] = {k: {"dtype": str(np.dtype(v["dtype"])), "row_shape": [int(n) for n in v["row_shape"]]}
                                  for k, v in array_types.items()}
     read_dataset_json(root)  # a missing or foreign dataset is reported before the lock file is made
-    for directory in (root, *(p for p in root.iterdir() if p.is_dir() and p.name != layout.SHARDS_DIR)):
-        sweep_dead_temps(directory)  # what killed runs left: dataset.json's and the stages' own temps
+    sweep_dataset_temps(root)  # what killed runs left: dataset.json's, the stages' own (teacher/)
     try:
         with dataset_lock(root, "dataset"):
             meta = read_dataset_json(root)

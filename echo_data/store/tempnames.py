@@ -71,3 +71,13 @@ def sweep_dead_temps(directory: Path | str) -> list[Path]:
             Path(entry.path).unlink(missing_ok=True)
         removed.append(Path(entry.path))
     return removed
+
+
+def sweep_dataset_temps(root: Path | str) -> None:
+    """Sweep the dataset's own folder and each folder in it (shards/, teacher/, imports/): where its files are
+    written. Temps inside a shard are swept by the stage that writes there."""
+    root = Path(root)
+    sweep_dead_temps(root)
+    for entry in os.scandir(root):
+        if entry.is_dir(follow_symlinks=False) and not entry.name.startswith("."):
+            sweep_dead_temps(entry.path)

@@ -21,7 +21,7 @@ from echo_data.store.errors import DatasetError, os_error
 from echo_data.store.index import check_placement, episodes_index, read_parquet
 from echo_data.store.metadata import config_differences, new_dataset_meta, read_dataset_json
 from echo_data.store.tables import EPISODES_SCHEMA, keysteps_table, steps_table
-from echo_data.store.tempnames import replacing, sweep_dead_temps, temp_path
+from echo_data.store.tempnames import replacing, sweep_dataset_temps, temp_path
 
 WRITE_THREADS = min(4, os.cpu_count() or 1)  # checks and chunk writes of a shard (numpy and file writes free the GIL)
 
@@ -44,8 +44,7 @@ class DatasetWriter:
         except OSError as exc:
             raise os_error(exc, self.root) from None
         self.episodes_per_shard = self.meta["episodes_per_shard"]
-        for directory in (self.root, layout.shards_dir(self.root)):  # what killed writers left
-            sweep_dead_temps(directory)
+        sweep_dataset_temps(self.root)  # what killed writers left
 
     def _create_or_check(self, wanted: dict) -> dict:
         path = self.root / layout.DATASET_JSON

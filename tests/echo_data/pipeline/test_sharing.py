@@ -133,7 +133,7 @@ def test_every_temp_name_of_a_dead_writer_is_swept_on_the_next_run(dataset):
     pid = int(dead.stdout)
     shard = dataset / "shards" / "shard-00001"
     files = [dataset / f".dataset.json.tmp-{host}-{pid}", dataset / f".episodes.parquet.tmp-{host}-{pid}",
-             dataset / "teacher" / f".pca.npz.tmp-{host}-{pid}"]
+             dataset / "teacher" / f".pca.npz.tmp-{host}-{pid}", dataset / "imports" / f".input-0000.json.tmp-{host}-{pid}"]
     folders = [dataset / "shards" / f".shard-00009.tmp-{host}-{pid}", dataset / "shards" / f".tmp-shard-00008-{host}-{pid}",
                shard / "arrays.zarr" / f".voxels.tmp-{host}-{pid}", shard / "arrays.zarr" / f".tmp-voxels-{host}-{pid}",
                shard / "arrays.zarr" / f".voxels-old.tmp-{host}-{pid}"]
@@ -144,7 +144,8 @@ def test_every_temp_name_of_a_dead_writer_is_swept_on_the_next_run(dataset):
     for d in folders + [alive]:
         (d / "c").mkdir(parents=True)
     DatasetWriter(dataset, synthetic_config(2, 12, 32, 32, 3), (32, 32), (32, 32))  # generate / import open one
-    voxelize_dataset(dataset, progress=False)
+    assert [p for p in files + folders if p.exists()] == [p for p in folders if "arrays.zarr" in str(p)]
+    voxelize_dataset(dataset, progress=False)  # a stage sweeps the shards it writes
     assert [p for p in files + folders if p.exists()] == [] and alive.is_dir()
     assert validate_dataset(dataset) == []
 
