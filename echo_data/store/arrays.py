@@ -21,7 +21,6 @@ from pathlib import Path
 
 import google_crc32c
 import numpy as np
-import zarr
 
 from echo_data.store.errors import DatasetError
 
@@ -175,6 +174,8 @@ class RowArray:
         self.checksummed = _has_checksum(meta["codecs"])
         self.chunk_nbytes = int(np.prod(self._chunk)) * self.dtype.itemsize
         self.chunk_file_bytes = self.chunk_nbytes + CHECKSUM_BYTES * self.checksummed
+        if not raw:
+            import zarr  # only for arrays re-encoded with compression (importing zarr costs ~0.4 s)
         self._zarr = None if raw else zarr.open_array(str(self.path), mode="r")
         tail = sep.join(["0"] * (len(self.shape) - 1))
         n_chunks = -(-self.shape[0] // self._chunk[0]) if self.shape else 0

@@ -5,7 +5,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from echo_data.store import layout
@@ -37,6 +36,8 @@ def episodes_index(shards: list[tuple[Path, pa.Table]]) -> pa.Table:
     ids = table.column("episode").to_numpy()
     twice = ids[1:][ids[1:] == ids[:-1]]
     if len(twice):
+        import pyarrow.compute as pc  # only here: it costs ~0.2 s to import
+
         where = table.filter(pc.equal(table.column("episode"), int(twice[0]))).column("shard").to_pylist()
         raise DatasetError(shards[0][0].parent, f"episode {int(twice[0])} is stored in {' and '.join(where)}",
                            "move the extra copy out of shards/ and run `echo-data reindex`")

@@ -19,10 +19,10 @@ from tqdm import tqdm
 from echo_data.store import layout
 from echo_data.store.arrays import chunk_fix, chunk_problems
 from echo_data.store.errors import DatasetError
-from echo_data.store.metadata import read_dataset_json
+from echo_data.store.metadata import has_rgb, read_dataset_json
 from echo_data.store.reader import Shard
 from echo_data.store.stages import HASH_ATTR, STAGE_ATTR
-from echo_data.store.tables import EPISODES_SCHEMA, KEYSTEPS_SCHEMA, STEPS_SCHEMA
+from echo_data.store.tables import EPISODES_SCHEMA, IMU_SCHEMA, KEYSTEPS_SCHEMA, STEPS_SCHEMA, TRIGGERS_SCHEMA
 
 SHARD_FIX = "delete the shard directory and rerun the command that wrote it"
 
@@ -102,10 +102,11 @@ def _shard_counts(shard: Shard) -> tuple[dict | None, list[Problem]]:
 
 
 def base_arrays(meta: dict, num_frames: int, num_events: int) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
-    """name -> (dtype, shape) of the arrays every shard holds."""
+    """name -> (dtype, shape) of the arrays every shard holds (rgb only where the dataset has RGB frames)."""
     height, width = meta["rgb_size"]
+    rgb = {layout.RGB: (np.dtype(np.uint8), (num_frames, height, width, 3))} if has_rgb(meta) else {}
     return {
-        layout.RGB: (np.dtype(np.uint8), (num_frames, height, width, 3)),
+        **rgb,
         layout.EVENTS_T: (np.dtype(np.int64), (num_events,)),
         layout.EVENTS_X: (np.dtype(np.uint16), (num_events,)),
         layout.EVENTS_Y: (np.dtype(np.uint16), (num_events,)),
@@ -262,8 +263,12 @@ def _check_shard(shard: Shard, meta: dict):
     if steps is None or keysteps is None or episodes is None:
         return problems, None
     zroot = p / layout.ARRAYS_ZARR
-    names = (layout.RGB, layout.EVENTS_T, layout.EVENTS_X, layout.EVENTS_Y, layout.EVENTS_P, layout.FRAME_EVENT_OFFSETS)
+    rgb = has_rgb(meta)
+    names = ((layout.RGB,) if rgb else ()) + (layout.EVENTS_T, layout.EVENTS_X, layout.EVENTS_Y, layout.EVENTS_P,
+                                              layout.FRAME_EVENT_OFFSETS)
     absent = [n for n in names if not shard.has_array(n)]
+    if not rgb and shard.has_array(layout.RGB):
+        problems.append(Problem(zroot / layout.RGB, "an rgb array in a dataset whose frame_clock says it has no RGB"))
     if absent:
         problems.append(Problem(zroot, f"arrays missing: {absent}"))
         return problems, episodes
@@ -289,6 +294,7 @@ def _check_shard(shard: Shard, meta: dict):
     frame_t = steps.column("t_us").to_numpy()
     for row in episodes.to_pylist():
         problems += _check_episode(p, row, steps, keysteps, frame_t, offsets, t)
+    problems += _check_sidecars(shard, episodes, meta)
     problems += _stage_array_problems(shard, meta, F, K, full=True)
     return problems, episodes
 
@@ -338,3 +344,33 @@ def _check_episode(p: Path, row: dict, steps, keysteps, frame_t, offsets, t) -> 
     elif not np.array_equal(ks.column("t_us").to_numpy(), ft[kf]):
         out.append(Problem(kp, f"episode {eid}: keystep t_us differ from their frames' t_us"))
     return out
+
+
+def _check_sidecars(shard: Shard, episodes, meta: dict) -> list[Problem]:
+    """triggers.parquet / imu.parquet, where a shard has them: schema, episodes of this shard, times inside each
+    episode and sorted, trigger polarity +-1."""
+    out = []
+    durations = {r["episode"]: r["duration_us"] for r in episodes.to_pylist()}
+    for name, schema in ((layout.TRIGGERS_PARQUET, TRIGGERS_SCHEMA), (layout.IMU_PARQUET, IMU_SCHEMA)):
+        path = shard.path / name
+        if not path.is_file():
+            continue
+        table = _read_table(path, schema, out)
+        if table is None:
+            continue
+        ids = table.column("episode_id").to_numpy()
+        t = table.column("t_us").to_numpy()
+        stray = sorted(set(ids.tolist()) - set(durations))
+        if stray:
+            out.append(Problem(path, f"rows of episodes {stray} that are not in this shard"))
+            continue
+        for eid in np.unique(ids):
+            te = t[ids == eid]
+            if np.any(np.diff(te) < 0) or te.min() < 0 or te.max() >= durations[eid]:
+                out.append(Problem(path, f"episode {eid}: t_us must be sorted and inside [0, {durations[eid]})"))
+        if schema is TRIGGERS_SCHEMA and len(t):
+            pol = table.column("polarity").to_numpy()
+            if not np.all((pol == 1) | (pol == -1)):
+                out.append(Problem(path, "polarity values other than +1/-1"))
+    return out
+

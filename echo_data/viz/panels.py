@@ -26,6 +26,18 @@ def readable_count(n: int) -> str:
     return f"{n / 1e6:.2f}M" if n < 100_000_000 else f"{n / 1e6:.0f}M"
 
 
+def frame_image(ep, f: int) -> np.ndarray:
+    """Frame f, or a gray panel of the event sensor's size in a dataset without RGB (a frame clock's tick)."""
+    if ep.dataset.has_rgb:
+        return ep.frame(f)
+    return np.full((*ep.dataset.event_size, 3), 128, np.uint8)
+
+
+def frame_height(ep) -> int:
+    """Rows of the frame panel before scaling: the RGB height, or the event sensor's without RGB."""
+    return (ep.dataset.rgb_size if ep.dataset.has_rgb else ep.dataset.event_size)[0]
+
+
 def to_height(image: np.ndarray, height: int) -> np.ndarray:
     """The image scaled to `height` rows, its width scaled by the same factor (nearest neighbour when enlarging so
     pixels stay sharp, area averaging when shrinking so no event pixel is dropped)."""

@@ -10,7 +10,7 @@ from echo_data.outputs import check_output_path, temporary_name
 from echo_data.store.episode import EventArrays
 from echo_data.store.errors import DatasetError
 from echo_data.viz.colours import full_colour_count, net_polarity, shade, voxel_image
-from echo_data.viz.panels import captioned, event_caption, legend_strip, row, to_height
+from echo_data.viz.panels import captioned, event_caption, frame_height, frame_image, legend_strip, row, to_height
 
 LEGEND_NOTE = ["shade: ON-OFF per pixel", "shade: ON-OFF"]
 
@@ -28,14 +28,14 @@ def contact_sheet(ep, scale: int = 2, voxels: bool = False, external: np.ndarray
     """(STRIP_HEIGHT + K * (H * scale + STRIP_HEIGHT), width, 3) uint8 under an ON/OFF legend: one row per keystep,
     its RGB frame beside the events of its segment (at the event sensor's aspect ratio), with voxels the stored
     voxel bins of that keystep, and external (K, h, w, 3) views after them."""
-    height = ep.dataset.rgb_size[0] * scale
+    height = frame_height(ep) * scale
     volumes = ep.voxels() if voxels else None
     if voxels and ep.dataset.stage_record("voxelize")["params"].get("window") != "keystep":
         raise DatasetError(ep.dataset.root, "the stored voxels are per frame", "voxelize with --window keystep to view them per keystep")
     rows = []
     for i, ks in enumerate(ep.keysteps.to_pylist()):
         t_s = ks["t_us"] / 1e6
-        panels = [captioned(to_height(ep.frame(ks["frame"]), height), f"k{ks['keystep']} f{ks['frame']} {t_s:.2f} s"),
+        panels = [captioned(to_height(frame_image(ep, ks["frame"]), height), f"k{ks['keystep']} f{ks['frame']} {t_s:.2f} s"),
                   event_panel(ep.events(ks["segment_t0_us"], ks["segment_t1_us"]), ep.dataset.event_size, height)]
         if volumes is not None:
             panels.append(captioned(to_height(voxel_image(volumes[i]), height), f"{volumes.shape[1]} voxel bins"))

@@ -9,7 +9,7 @@ from tqdm import tqdm
 from echo_data.outputs import check_output_path
 from echo_data.store.episode import EventArrays
 from echo_data.viz.h264 import H264Config, H264Writer, even, pad_to
-from echo_data.viz.panels import captioned, legend_strip, row, to_height
+from echo_data.viz.panels import captioned, frame_height, frame_image, legend_strip, row, to_height
 from echo_data.viz.sheet import event_panel
 
 VIDEO_LEGEND_NOTE = ["events since the previous frame, shade: ON-OFF per pixel", "events since the previous frame",
@@ -32,9 +32,9 @@ def frame_label(f: int, num_frames: int, t_us: int, keystep: int | None) -> list
 
 def video_frame(ep, f: int, scale: int, keysteps: dict[int, int]) -> np.ndarray:
     """(legend + H * scale + caption, width, 3) uint8: frame f of the episode video (odd sizes not yet padded)."""
-    height = ep.dataset.rgb_size[0] * scale
+    height = frame_height(ep) * scale
     events = ep.frame_events(f - 1, f) if f else EventArrays.empty()
-    panels = row([captioned(to_height(ep.frame(f), height), frame_label(f, ep.num_frames, int(ep.t_us[f]), keysteps.get(f))),
+    panels = row([captioned(to_height(frame_image(ep, f), height), frame_label(f, ep.num_frames, int(ep.t_us[f]), keysteps.get(f))),
                   event_panel(events, ep.dataset.event_size, height)])
     return np.concatenate([legend_strip(panels.shape[1], VIDEO_LEGEND_NOTE), panels], axis=0)
 
