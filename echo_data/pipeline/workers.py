@@ -3,11 +3,12 @@
 multiprocessing.Pool loses a task whose worker dies (the out-of-memory killer, a SIGKILL) and then waits for it
 forever. Here every worker has its own pipe: the parent waits on the pipes and on the processes themselves, so a
 death is seen at once and reported with the task it interrupted, while the other workers go on. A worker ignores
-Ctrl-C (the terminal sends it to the whole process group); the parent, on KeyboardInterrupt or any error, stops
-every worker before it returns. A worker whose parent dies sees its pipe close and exits after its current task.
+Ctrl-C (the terminal sends it to the whole process group), also while it starts; the parent, on KeyboardInterrupt
+or any error, stops every worker before it returns. A worker whose parent dies sees its pipe close and exits after its current task.
 """
 from __future__ import annotations
 
+import contextlib
 import signal
 import threading
 import traceback
@@ -40,6 +41,20 @@ class RemoteTraceback(Exception):
         return self.args[0]
 
 
+@contextlib.contextmanager
+def _ctrl_c_ignored_by_new_processes() -> Iterator[None]:
+    """Ignore Ctrl-C while a worker is started: a new process keeps an ignored signal, so it is not interrupted
+    while it imports, before _worker_main ignores it itself. (A Ctrl-C in these few milliseconds is lost; the
+    signal mask would not do: the child does not inherit it.)"""
+    main = threading.current_thread() is threading.main_thread()
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        yield
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, before)
+
+
 def _worker_main(conn, init: Callable, initargs: tuple, fn: Callable) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     try:
@@ -69,13 +84,7 @@ class _Worker:
     def __init__(self, ctx, init: Callable, initargs: tuple, fn: Callable):
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(target=_worker_main, args=(child, init, initargs, fn), daemon=True)
-        main = threading.current_thread() is threading.main_thread()
-        before = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-        try:  # an ignored signal stays ignored in the new process, also while it imports, before _worker_main
-            self.process.start()
-        finally:
-            if main:
-                signal.signal(signal.SIGINT, before)
+        self.process.start()
         child.close()
         self.task: Any = None
 
@@ -110,7 +119,8 @@ def run_tasks(ctx, workers: int, init: Callable, initargs: tuple, fn: Callable, 
         """Give the next task to `worker` (a new one if None); a worker that died meanwhile is replaced."""
         while todo:
             if worker is None:
-                worker = _Worker(ctx, init, initargs, fn)
+                with _ctrl_c_ignored_by_new_processes():
+                    worker = _Worker(ctx, init, initargs, fn)
                 started.append(worker)
             worker.task = todo.popleft()
             try:

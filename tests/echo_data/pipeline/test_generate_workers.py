@@ -18,7 +18,8 @@ CODE = "import sys; from cli.data import app; sys.argv = ['echo-data', *sys.argv
 
 def start(out: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", CODE, *ARGS, "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # as from a terminal
 
 
 def claim_holders(out: Path, timeout: float = 240) -> dict[int, int]:
