@@ -28,7 +28,11 @@ def register(app: typer.Typer) -> None:
         resolution: int = typer.Option(128, "--resolution", help="wrist camera and event sensor size, 32..256 px"),
         ev: float = typer.Option(0.0, "--ev", min=-10.0, max=10.0,
                                  help="exposure shift in stops, -10..10 (paper: 0 and -4)"),
-        event_preset: str = typer.Option("default", "--event-preset", help="event camera model: ideal|default|noisy"),
+        event_preset: str = typer.Option("default", "--event-preset",
+                                         help="event camera model: ideal|default|v2e|noisy"),
+        sampling: str = typer.Option("floor13", "--sampling",
+                                     help="sub-frame renders for the events: "
+                                          "dense|esim|floor2|floor5|floor10|floor13|floor25 (docs/sensors.md)"),
         num_shards: int = split_flags.NUM_SHARDS,
         shard_index: int = split_flags.SHARD_INDEX,
     ) -> None:
@@ -38,7 +42,7 @@ def register(app: typer.Typer) -> None:
 
         try:
             config = GenerateConfig(task=task, episodes=episodes, seed=seed, resolution=resolution,
-                                    sensors=SensorSetup.from_preset(ev, event_preset))
+                                    sensors=SensorSetup.from_preset(ev, event_preset, sampling))
             scale = ScaleOut(workers=workers, num_shards=num_shards, shard_index=shard_index)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from None

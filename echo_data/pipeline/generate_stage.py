@@ -10,12 +10,13 @@ import multiprocessing
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
 
 from echo_data.pipeline.sharing import Split
-from echo_data.pipeline.workers import WorkerDied, run_tasks
+from echo_data.pipeline.workers import WorkerDied, run_tasks, tell_parent
 from echo_data.pipeline.wrist_sensors import SensorSetup, WristSensors
 from echo_data.sim.demo import DEFAULT_MAX_FRAMES, Demo, run_demo
 from echo_data.sim.env import CONTROL_HZ, MAX_RESOLUTION, MIN_RESOLUTION, SUBSTEP_US, WRIST_CAMERA, WristEnv
@@ -74,7 +75,7 @@ class GenerateConfig:
                 "ranges": {name: asdict(r) for name, r in task.ranges.items()},
             },
             "sensor": {"event_preset": s.event_preset, "event": asdict(s.event), "camera": asdict(s.camera),
-                       "sampler": asdict(s.sampler)},
+                       "sampling": s.sampling, "sampler": asdict(s.sampler)},
         }
 
 
@@ -124,12 +125,39 @@ class EpisodeOutcome:
     done_elsewhere: bool = False  # another run stored it meanwhile
 
 
+# (frames, renders, events) recorded since the last report, in any attempt
+ProgressReport = Callable[[int, int, int], None]
+PROGRESS_EVERY_FRAMES = 20
+
+
+class _Reporting:
+    """A SubframeSink passing everything to `sensors` and reporting its progress every PROGRESS_EVERY_FRAMES frames."""
+
+    def __init__(self, sensors: WristSensors, report: ProgressReport):
+        self.sensors, self.report = sensors, report
+        self._reported = (0, 0, 0)
+
+    def wants(self, t_us: int) -> bool:
+        return self.sensors.wants(t_us)
+
+    def sample(self, image: np.ndarray, t_us: int, is_frame: bool) -> None:
+        self.sensors.sample(image, t_us, is_frame)
+        if is_frame and len(self.sensors.frames) % PROGRESS_EVERY_FRAMES == 0:
+            self.flush()
+
+    def flush(self) -> None:
+        now = (len(self.sensors.frames), self.sensors.num_samples, self.sensors.num_events)
+        self.report(*(a - b for a, b in zip(now, self._reported)))
+        self._reported = now
+
+
 class EpisodeRecorder:
     """Records episodes of one task in this process (one robosuite environment, reused across episodes)."""
 
-    def __init__(self, config: GenerateConfig):
+    def __init__(self, config: GenerateConfig, report: ProgressReport | None = None):
         self.config = config
         self.env = WristEnv(make_task(config.task), resolution=config.resolution)
+        self.report = report
 
     def record(self, episode: int) -> tuple[Episode | None, EpisodeOutcome]:
         """Run attempts until a scripted demo succeeds; (None, outcome) if all `max_attempts` failed."""
@@ -137,7 +165,10 @@ class EpisodeRecorder:
         for attempt in range(cfg.max_attempts):
             seed = demo_seed(cfg.seed, episode, attempt)
             sensors = WristSensors(cfg.sensors, cfg.resolution, SUBSTEP_US, seed)
-            demo = run_demo(self.env, seed, sensors, max_frames=cfg.max_frames)
+            sink = sensors if self.report is None else _Reporting(sensors, self.report)
+            demo = run_demo(self.env, seed, sink, max_frames=cfg.max_frames, target_share=False)
+            if sink is not sensors:
+                sink.flush()
             if demo.success:
                 ep = _episode(demo, sensors, episode, self.env.task.instruction, cfg.sensors.ev, attempt + 1)
                 return ep, EpisodeOutcome(episode, attempt + 1, True, ep.num_frames, len(ep.events), sensors.num_samples)
@@ -166,8 +197,8 @@ class _Worker:
     writer: DatasetWriter | None = None
 
 
-def _init_worker(config: GenerateConfig, out: Path) -> None:
-    _Worker.recorder = EpisodeRecorder(config)
+def _init_worker(config: GenerateConfig, out: Path, report: ProgressReport | None = None) -> None:
+    _Worker.recorder = EpisodeRecorder(config, report)
     _Worker.writer = _open_writer(config, out)
 
 
@@ -233,10 +264,19 @@ def generate(config: GenerateConfig, out: Path, scale: ScaleOut = ScaleOut(), pr
     summary = GenerateSummary(out=out, skipped=len(wanted) - len(todo))
     start = time.perf_counter()
     bar = tqdm(total=len(todo), desc=f"generate {config.task}", unit="ep", disable=not progress or not todo)
+    frames = tqdm(desc="  frames simulated", unit="frame", disable=not progress or not todo, position=1)
+    done = [0, 0]  # renders, events
+
+    def report(n_frames: int, renders: int, events: int) -> None:
+        done[0] += renders
+        done[1] += events
+        frames.set_postfix(renders=done[0], events=done[1], refresh=False)
+        frames.update(n_frames)
+
     try:
         later = []  # episodes another run was recording: waited for at the end, recorded if it died first
         for wait, episodes in ((False, todo), (True, later)):
-            for episode, outcome in _run(config, out, [(e, wait) for e in episodes], scale.workers):
+            for episode, outcome in _run(config, out, [(e, wait) for e in episodes], scale.workers, report):
                 if isinstance(outcome, WorkerDied):
                     summary.died.append(outcome)
                 elif outcome.claimed_elsewhere:
@@ -247,6 +287,7 @@ def generate(config: GenerateConfig, out: Path, scale: ScaleOut = ScaleOut(), pr
                 bar.set_postfix(failed=summary.failed_attempts, events=summary.events, refresh=False)
                 bar.update(1)
     finally:
+        frames.close()
         bar.close()
         summary.seconds = time.perf_counter() - start
         sweep_dataset_temps(out)  # temps and claims of workers stopped mid-write (Ctrl-C)
@@ -265,16 +306,23 @@ def generate(config: GenerateConfig, out: Path, scale: ScaleOut = ScaleOut(), pr
     return summary
 
 
-def _run(config: GenerateConfig, out: Path, todo: list[tuple[int, bool]], workers: int):
-    """(episode, EpisodeOutcome or WorkerDied) for each task, in this process or `workers` worker processes."""
+def _run(config: GenerateConfig, out: Path, todo: list[tuple[int, bool]], workers: int, report: ProgressReport):
+    """(episode, EpisodeOutcome or WorkerDied) for each task, in this process or `workers` worker processes (their
+    progress comes back through their pipes, as it happens)."""
     if not todo:
         return
     if workers == 1 or len(todo) == 1:
-        _init_worker(config, out)
+        _init_worker(config, out, report)
         for task in todo:
             yield task[0], _record_and_write(task)
         return
     # spawn: every worker opens its own MuJoCo/EGL context; forked GL state is not safe to share.
     ctx = multiprocessing.get_context("spawn")
-    for task, outcome in run_tasks(ctx, min(workers, len(todo)), _init_worker, (config, out), _record_and_write, todo):
+    for task, outcome in run_tasks(ctx, min(workers, len(todo)), _init_worker, (config, out, _to_parent),
+                                   _record_and_write, todo, on_note=lambda counts: report(*counts)):
         yield task[0], outcome
+
+
+def _to_parent(frames: int, renders: int, events: int) -> None:
+    """A worker's ProgressReport: the counts go to the parent through the worker's pipe."""
+    tell_parent((frames, renders, events))

@@ -55,8 +55,18 @@ def _ctrl_c_ignored_by_new_processes() -> Iterator[None]:
             signal.signal(signal.SIGINT, before)
 
 
+_to_parent = None  # in a worker: its pipe, for tell_parent
+
+
+def tell_parent(note: Any) -> None:
+    """From inside a task running in a worker: hand `note` to the parent's on_note (progress, say), at once."""
+    _to_parent.send(("note", note))
+
+
 def _worker_main(conn, init: Callable, initargs: tuple, fn: Callable) -> None:
+    global _to_parent
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    _to_parent = conn
     try:
         init(*initargs)
         while True:
@@ -105,11 +115,11 @@ class _Worker:
         self.conn.close()
 
 
-def run_tasks(ctx, workers: int, init: Callable, initargs: tuple, fn: Callable, tasks: Iterable
-              ) -> Iterator[tuple[Any, Any]]:
+def run_tasks(ctx, workers: int, init: Callable, initargs: tuple, fn: Callable, tasks: Iterable,
+              on_note: Callable[[Any], None] = lambda note: None) -> Iterator[tuple[Any, Any]]:
     """(task, fn(task)) for every task as workers finish them, each worker having run init(*initargs) once; the
     result is a WorkerDied where the worker died. An exception in a worker stops all of them and is raised here,
-    with the worker's traceback as its cause."""
+    with the worker's traceback as its cause. What a task sends with tell_parent goes to on_note as it comes."""
     todo = deque(tasks)
     busy: list[_Worker] = []
     started: list[_Worker] = []
@@ -145,7 +155,12 @@ def run_tasks(ctx, workers: int, init: Callable, initargs: tuple, fn: Callable, 
                 message = None
                 if worker.conn in ready or dead:
                     try:
-                        message = worker.conn.recv() if worker.conn.poll() else None
+                        while worker.conn.poll():
+                            message = worker.conn.recv()
+                            if message[0] != "note":
+                                break
+                            on_note(message[1])
+                            message = None
                     except (EOFError, OSError):
                         message = None
                 if message is None and not dead:
