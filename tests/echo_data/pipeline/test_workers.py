@@ -45,3 +45,14 @@ def test_dataset_errors_cross_process_boundaries_whole():
     for exc in (DatasetError("a/b", "is bad", "fix it"), StageConflict("c", "differs")):
         back = pickle.loads(pickle.dumps(exc))
         assert type(back) is type(exc) and str(back) == str(exc) and back.fix == exc.fix
+
+
+def test_notes_from_a_task_reach_the_parent_before_its_result(ctx):
+    from tests.echo_data.pipeline.worker_tasks import count_aloud
+
+    notes = []
+    seen_before_result = {}
+    for task, result in run_tasks(ctx, 2, init, (0,), count_aloud, [3, 5, 2], on_note=notes.append):
+        seen_before_result[task] = sorted(i for t, i in notes if t == task)
+        assert result == task
+    assert seen_before_result == {t: list(range(1, t + 1)) for t in (3, 5, 2)}

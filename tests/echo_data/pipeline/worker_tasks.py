@@ -14,3 +14,12 @@ def square_or_die(task):
     if task == -1:
         raise ValueError("task -1 cannot be done")
     return task * task + int(os.environ["TEST_OFFSET"]), os.getpid()
+
+
+def count_aloud(task):
+    """Tells the parent 1..task while it works, then returns task."""
+    from echo_data.pipeline.workers import tell_parent
+
+    for i in range(1, task + 1):
+        tell_parent((task, i))
+    return task
