@@ -11,17 +11,27 @@ from cli.common import user_errors
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    def validate(root: Path = typer.Argument(..., help="dataset directory")) -> None:
-        """Check a dataset against format v1; one line per problem, exit 1 if any."""
-        from echo_data.store.validate import validate_dataset
+    def validate(root: Path = typer.Argument(..., help="dataset directory"),
+                 quick: bool = typer.Option(False, "--quick", help="sizes and types only: every chunk and table "
+                                                                   "file present with its size, no data read")) -> None:
+        """Check a dataset against format v1 and every chunk against its checksum; one line per problem, exit 1 if any."""
+        from echo_data.store.validate import arrays_without_checksums, validate_dataset
 
-        problems = validate_dataset(root)
+        with user_errors():
+            problems = validate_dataset(root, quick=quick, progress=True)
+            unchecked = [] if quick or problems else arrays_without_checksums(root)
         for problem in problems:
             typer.echo(str(problem))
         if problems:
             typer.echo(f"{len(problems)} problem(s) in {root}", err=True)
             raise typer.Exit(1)
-        typer.echo(f"ok: {root} is a valid format v1 dataset")
+        if quick:
+            depth = "sizes and types checked; run without --quick to verify every checksum"
+        elif unchecked:
+            depth = f"checksums verified, but {len(unchecked)} arrays have none (e.g. {unchecked[0]}): only their sizes"
+        else:
+            depth = "every checksum verified"
+        typer.echo(f"ok: {root} is a valid format v1 dataset ({depth})")
 
     @app.command()
     def info(root: Path = typer.Argument(..., help="dataset directory"),
@@ -83,9 +93,9 @@ def register(app: typer.Typer) -> None:
     def reindex(root: Path = typer.Argument(..., help="dataset directory")) -> None:
         """Rebuild episodes.parquet from the shards."""
         from echo_data.store import Dataset
-        from echo_data.store.writer import rebuild_episodes_table
+        from echo_data.store.writer import reindex as run_reindex
 
         with user_errors():
-            Dataset(root)
-            path = rebuild_episodes_table(root)
-        typer.echo(f"wrote {path}")
+            path = run_reindex(root)
+            n = Dataset(root).episodes.num_rows
+        typer.echo(f"wrote {path} ({n} episodes)")
