@@ -42,6 +42,7 @@ from echo_data.store import layout
 from echo_data.store.episode import Episode, EventArrays
 from echo_data.store.errors import DatasetError
 from echo_data.store.metadata import atomic_write_text, read_dataset_json
+from echo_data.store.writer import DatasetWriter, shard_claim
 
 REPORTS_DIR = "imports"
 GRIPPER_CLOSED_BELOW = 0.5  # opening under which the gripper counts as closed
@@ -356,8 +357,6 @@ def _check_sizes(writer, ep: Episode, rec: Recording, path: Path) -> None:
 
 
 def _writer(out: Path, config: dict, episodes: list[Episode], rec: Recording, cfg: ImportConfig, meta: dict | None):
-    from echo_data.store.writer import DatasetWriter
-
     if meta is not None:
         return DatasetWriter(out, config, meta["rgb_size"], meta["event_size"], meta["episodes_per_shard"],
                              meta.get("frame_clock"))
@@ -380,14 +379,75 @@ def _raw_options(specs: list[SourceSpec], raw: RawOptions) -> list[RawOptions]:
     return out
 
 
+class _ImportRun:
+    """One `import_recordings` call: the writer (made once the first recording gives the sizes), the result, and
+    the import of one input while its claim is held."""
+
+    def __init__(self, out: Path, cfg: ImportConfig, config: dict, single: bool, proprio, bar):
+        self.out, self.cfg, self.config, self.single, self.proprio, self.bar = Path(out), cfg, config, single, proprio, bar
+        self.writer = None
+        self.result = ImportResult()
+
+    def existing_writer(self):
+        """The dataset's writer once dataset.json exists (made by this run or by another run at once), else None."""
+        if self.writer is None and (self.out / layout.DATASET_JSON).exists():
+            self.writer = _writer(self.out, self.config, [], None, self.cfg, read_dataset_json(self.out))
+        return self.writer
+
+    def done(self, index: int) -> list[int] | None:
+        """The episode ids of input `index` if its report is written and all of them are stored, else None."""
+        report_path = _report_path(self.out, index)
+        if self.existing_writer() is None or not report_path.exists():
+            return None
+        ids = [e["episode"] for e in json.loads(report_path.read_text())["episodes"]]
+        return None if self.writer.pending(ids) else ids
+
+    def skip(self, ids: list[int], spec: SourceSpec) -> int:
+        self.result.episodes_skipped += ids
+        self.bar.update(sum(f.stat().st_size for f in spec.files))
+        return max(ids) + 1
+
+    def import_input(self, index: int, path: Path, spec: SourceSpec, options: RawOptions, first_id: int) -> int:
+        """Read input `index`, store its episodes (ids from first_id) and its report; returns the next free id."""
+        self.bar.set_postfix_str(path.name)
+        rec = read_source(spec, self.cfg.topics, options, self.cfg.stamp_anchor, self.bar.update)
+        episodes, report = build_episodes(rec, self.cfg, first_id, self.single and not len(rec.split_ns), path,
+                                          self.proprio, spec.kind)
+        if self.existing_writer() is None:
+            self.writer = _writer(self.out, self.config, episodes, rec, self.cfg, None)
+        _check_sizes(self.writer, episodes[0], rec, path)
+        pending = set(self.writer.pending([ep.episode for ep in episodes]))
+        for ep in episodes:
+            if ep.episode in pending:
+                self.writer.write_shard([ep])
+                self.result.episodes_written.append(ep.episode)
+                self.result.events += len(ep.events)
+                self.result.frames += ep.num_frames
+                self.result.triggers += len(ep.triggers)
+            else:
+                self.result.episodes_skipped.append(ep.episode)
+        report_path = _report_path(self.out, index)
+        report_path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(report_path, json.dumps(report, indent=2) + "\n")
+        self.result.warnings += _warnings(report, path, rec)
+        return first_id + len(episodes)
+
+
 def import_recordings(inputs: list[Path], out: Path, cfg: ImportConfig = ImportConfig(), progress: bool = True
                       ) -> ImportResult:
     """Import recordings (files or bag folders, of any kind sources.py reads) into the dataset at `out`, one
     episode per input (or per --split-topic message), ids from 0 in input order. Finished inputs are skipped on a
-    rerun."""
+    rerun.
+
+    Runs at once on one dataset share the inputs: each input is imported while its run holds the claim on the
+    shard of its first episode (DatasetWriter.claim). Without --split-topic input i is episode i, so a run passes
+    over inputs another run holds and comes back to them at the end (importing one only if its holder died);
+    with --split-topic an input's ids follow from the episodes of the inputs before it, so the runs take turns.
+    """
     from tqdm import tqdm
 
     start = time.perf_counter()
+    out = Path(out)
     inputs = [Path(p) for p in inputs]
     specs: list[SourceSpec] = [detect(p) for p in inputs]
     options = _raw_options(specs, cfg.raw)
@@ -397,47 +457,47 @@ def import_recordings(inputs: list[Path], out: Path, cfg: ImportConfig = ImportC
         from echo_data.io.proprio_file import read_proprio
 
         proprio = read_proprio(cfg.proprio)
-    result = ImportResult()
-    writer = None
-    meta = read_dataset_json(out) if (Path(out) / layout.DATASET_JSON).exists() else None
-    if meta is not None:
-        writer = _writer(out, config, [], None, cfg, meta)
+    one_each = cfg.topics.split is None  # input i is episode i
+    created = not out.exists()
     total = sum(f.stat().st_size for spec in specs for f in spec.files)
-    next_id = 0
     with tqdm(total=total, unit="B", unit_scale=True, desc="import", disable=not progress) as bar:
-        for index, (path, spec) in enumerate(zip(inputs, specs)):
-            report_path = _report_path(out, index)
-            if writer is not None and report_path.exists():
-                done = [e["episode"] for e in json.loads(report_path.read_text())["episodes"]]
-                if not writer.pending(done):
-                    result.episodes_skipped += done
-                    next_id = max(done) + 1
-                    bar.update(sum(f.stat().st_size for f in spec.files))
+        run = _ImportRun(out, cfg, config, len(inputs) == 1, proprio, bar)
+        try:
+            later, next_id = [], 0
+            for index, (path, spec) in enumerate(zip(inputs, specs)):
+                done = run.done(index)
+                if done:
+                    next_id = run.skip(done, spec)
                     continue
-            bar.set_postfix_str(path.name)
-            rec = read_source(spec, cfg.topics, options[index], cfg.stamp_anchor, bar.update)
-            single = len(inputs) == 1 and not len(rec.split_ns)
-            episodes, report = build_episodes(rec, cfg, next_id, single, path, proprio, spec.kind)
-            if writer is None:
-                writer = _writer(out, config, episodes, rec, cfg, None)
-            _check_sizes(writer, episodes[0], rec, path)
-            pending = set(writer.pending([ep.episode for ep in episodes]))
-            for ep in episodes:
-                if ep.episode in pending:
-                    writer.write_shard([ep])
-                    result.episodes_written.append(ep.episode)
-                    result.events += len(ep.events)
-                    result.frames += ep.num_frames
-                    result.triggers += len(ep.triggers)
-                else:
-                    result.episodes_skipped.append(ep.episode)
-            report_path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(report_path, json.dumps(report, indent=2) + "\n")
-            result.warnings += _warnings(report, path, rec)
-            next_id += len(episodes)
-    if writer is not None:
-        writer.finish()
-    result.seconds = time.perf_counter() - start
-    return result
+                with shard_claim(out, next_id, wait=not one_each) as mine:
+                    done = run.done(index)  # another run may have finished it meanwhile
+                    if not mine:
+                        later.append((index, next_id))
+                        next_id += 1
+                    elif done:
+                        next_id = run.skip(done, spec)
+                    else:
+                        next_id = run.import_input(index, path, spec, options[index], next_id)
+            for index, first_id in later:
+                with shard_claim(out, first_id, wait=True):
+                    done = run.done(index)
+                    if done:
+                        run.skip(done, specs[index])
+                    else:  # its holder died before storing it
+                        run.import_input(index, inputs[index], specs[index], options[index], first_id)
+        finally:
+            if created and run.writer is None:
+                _remove_empty(out)
+    if run.writer is not None:
+        run.writer.finish()
+    run.result.seconds = time.perf_counter() - start
+    return run.result
 
 
+def _remove_empty(out: Path) -> None:
+    """Remove the folders a failed first import made for its claims (nothing is in them unless another run wrote)."""
+    for folder in (layout.shards_dir(out), out):
+        try:
+            folder.rmdir()
+        except OSError:
+            return

@@ -25,6 +25,23 @@ from echo_data.store.tempnames import replacing, sweep_dataset_temps, temp_path
 WRITE_THREADS = min(4, os.cpu_count() or 1)  # checks and chunk writes of a shard (numpy and file writes free the GIL)
 
 
+def make_shards_dir(root: Path) -> None:
+    """Create root/shards/ (and root); a file in the way is one error line naming it."""
+    if root.exists() and not root.is_dir():
+        raise DatasetError(root, "is a file, not a dataset directory", "choose another --out")
+    try:
+        layout.shards_dir(root).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise os_error(exc, root) from None
+
+
+def shard_claim(root: Path | str, shard: int, wait: bool = False):
+    """The claim on writing shard number `shard` of the dataset at `root` (DatasetWriter.claim), also before the
+    dataset exists: a run that must read a recording to learn the dataset's sizes claims first."""
+    make_shards_dir(Path(root))
+    return claim(root, layout.shard_name(shard), "write", wait)
+
+
 class DatasetWriter:
     """Adds episodes to the dataset at `root`, one shard at a time; safe to run from several processes at once.
 
@@ -37,10 +54,8 @@ class DatasetWriter:
     def __init__(self, root: Path | str, config: dict, rgb_size: tuple[int, int], event_size: tuple[int, int],
                  episodes_per_shard: int = 1, frame_clock: dict | None = None):
         self.root = Path(root)
-        if self.root.exists() and not self.root.is_dir():
-            raise DatasetError(self.root, "is a file, not a dataset directory", "choose another --out")
+        make_shards_dir(self.root)
         try:
-            layout.shards_dir(self.root).mkdir(parents=True, exist_ok=True)
             self.meta = self._create_or_check(new_dataset_meta(config, rgb_size, event_size, episodes_per_shard,
                                                                frame_clock))
         except OSError as exc:
@@ -75,7 +90,7 @@ class DatasetWriter:
     def claim(self, episode_id: int, wait: bool = False):
         """The claim on the shard of `episode_id` (echo_data.store.claims), held while its episodes are recorded and
         written, so that two runs on one dataset never record the same shard: `with writer.claim(e) as mine:`."""
-        return claim(self.root, layout.shard_name(self.shard_of(episode_id)), "write", wait)
+        return shard_claim(self.root, self.shard_of(episode_id), wait)
 
     def shard_of(self, episode_id: int) -> int:
         return episode_id // self.episodes_per_shard
