@@ -1,10 +1,14 @@
-"""Checks shared by every command that writes one output file (view, export-mcap): a bad name is one error line."""
+"""Output files outside a dataset (view, export-mcap, the LeRobot export): a bad name is one error line, and each
+file is written to a temporary name and renamed."""
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
+from typing import Iterator
 
 from echo_data.store.errors import DatasetError
+from echo_data.store.tempnames import replacing, sweep_dead_temps, temp_path
 
 
 def check_output_path(out: Path, suffixes: tuple[str, ...]) -> Path:
@@ -23,7 +27,19 @@ def check_output_path(out: Path, suffixes: tuple[str, ...]) -> Path:
     return out
 
 
-def temporary_name(out: Path) -> Path:
-    """A hidden name beside `out` to write to before renaming, so a killed run never leaves a half file at `out`."""
+def output_temp(out: Path) -> Path:
+    """The temporary name `out` is written to before it is renamed into place (`.<name>.tmp-<host>-<pid>`, as the
+    dataset writers name theirs, echo_data.store.tempnames); the temps that killed writers left beside `out` are
+    removed first."""
     out = Path(out)
-    return out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    sweep_dead_temps(out.parent)
+    return temp_path(out)
+
+
+@contextlib.contextmanager
+def writing(out: Path) -> Iterator[Path]:
+    """`with writing(out) as tmp:` write to tmp (output_temp); renamed onto `out` when the block ends, removed if
+    it raises."""
+    output_temp(out)
+    with replacing(out) as tmp:
+        yield tmp

@@ -36,10 +36,11 @@ from echo_data.export import lerobot_format as fmt
 from echo_data.export import lerobot_stats as st
 from echo_data.export.lerobot_card import dataset_card
 from echo_data.export.steps import EpisodeSteps
-from echo_data.outputs import temporary_name
+from echo_data.outputs import writing
 from echo_data.store import Dataset
 from echo_data.store.errors import DatasetError
 from echo_data.store.metadata import atomic_write_text
+from echo_data.store.tempnames import sweep_temps_below, temp_path
 from echo_data.viz.h264 import H264Config, H264Writer
 
 TIMESTAMP_TOLERANCE_US = 100  # LeRobot decodes a video frame only within 1e-4 s of the asked timestamp
@@ -161,7 +162,7 @@ class _Part:
                       "events": out / fmt.EVENTS_PATH.format(**ids), "episodes": out / fmt.EPISODES_PATH.format(**ids)}
         for p in self.paths.values():
             p.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = {k: temporary_name(p) for k, p in self.paths.items() if k in ("data", "events")}
+        self.tmp = {k: temp_path(p) for k, p in self.paths.items() if k in ("data", "events")}
         self.data: pq.ParquetWriter | None = None
         self.events = pq.ParquetWriter(self.tmp["events"], fmt.EVENTS_SCHEMA)
         height, width = rgb_size
@@ -173,7 +174,7 @@ class _Part:
         return max(self.tmp["data"].stat().st_size if self.data else 0, self.tmp["events"].stat().st_size) / MB
 
     def video_mb(self) -> float:
-        tmp = temporary_name(self.paths["video"])
+        tmp = temp_path(self.paths["video"])
         return tmp.stat().st_size / MB if tmp.exists() else 0.0
 
     def add(self, ep, episode_index: int, index_start: int) -> dict:
@@ -246,9 +247,8 @@ class _Part:
             self.tmp[key].replace(self.paths[key])
         table = pa.Table.from_pylist(self.rows)
         table = table.replace_schema_metadata({PARAMS_KEY: json.dumps(self.plan.params).encode()})
-        tmp = temporary_name(self.paths["episodes"])
-        pq.write_table(table, tmp)
-        tmp.replace(self.paths["episodes"])
+        with writing(self.paths["episodes"]) as tmp:
+            pq.write_table(table, tmp)
 
     def abort(self) -> None:
         for writer in (self.data, self.events):
@@ -261,13 +261,6 @@ class _Part:
 
 def _committed_parts(out: Path) -> list[Path]:
     return sorted((out / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
-
-
-def _sweep_temporaries(out: Path) -> None:
-    """Remove the hidden temporary files of a killed run."""
-    for folder in ("data", "videos", "events", "meta"):
-        for tmp in (out / folder).rglob(".*.tmp-*") if (out / folder).is_dir() else ():
-            tmp.unlink(missing_ok=True)
 
 
 def _prepare_out(out: Path, plan: Plan, overwrite: bool) -> list[dict]:
@@ -323,9 +316,8 @@ def _finish(out: Path, ds: Dataset, plan: Plan, cfg: LeRobotConfig, rows: list[d
     (out / "meta").mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / fmt.INFO_PATH, json.dumps(info, indent=4))
     atomic_write_text(out / fmt.STATS_PATH, json.dumps(st.to_json(stats), indent=4))
-    tmp = temporary_name(out / fmt.TASKS_PATH)
-    pq.write_table(fmt.tasks_table(plan.tasks), tmp)
-    tmp.replace(out / fmt.TASKS_PATH)
+    with writing(out / fmt.TASKS_PATH) as tmp:
+        pq.write_table(fmt.tasks_table(plan.tasks), tmp)
     atomic_write_text(out / fmt.CARD_PATH, dataset_card(info, cfg.repo_id, cfg.license, ds, rows))
 
 
@@ -341,7 +333,7 @@ def export_lerobot(root: Path, out: Path, cfg: LeRobotConfig = LeRobotConfig(), 
         raise DatasetError(out, f"--event-bins {cfg.bins}", "give 0 (no observation.events) or more bins")
     plan = _plan(ds, cfg)
     rows = _prepare_out(out, plan, overwrite)
-    _sweep_temporaries(out)
+    sweep_temps_below(out)  # what a killed export left
     done = len(rows)
     part_index = len(_committed_parts(out))
     index = sum(r["length"] for r in rows)

@@ -24,7 +24,7 @@ import rerun as rr
 
 from echo_data.export.steps import EpisodeSteps
 from echo_data.export.camera import camera_mount
-from echo_data.outputs import check_output_path, temporary_name
+from echo_data.outputs import check_output_path, writing
 from echo_data.viz.colours import event_colours
 
 APPLICATION_ID = "echo-toolkit"
@@ -96,11 +96,10 @@ def _log_keysteps(rec: rr.RecordingStream, ep) -> None:
 def write_recording(ep, out: Path) -> dict:
     """Write the episode (an EpisodeReader) to `out` (.rrd). Returns counts: frames, event slices, events, keysteps."""
     out = check_output_path(out, (".rrd",))
-    tmp = temporary_name(out)
     steps = EpisodeSteps.of(ep)
     mount = camera_mount(ep)
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{ep.dataset.root.name}-episode-{ep.episode}")
-    try:
+    with writing(out) as tmp:
         rec.save(str(tmp))
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         if mount:
@@ -113,8 +112,5 @@ def write_recording(ep, out: Path) -> dict:
         _log_keysteps(rec, ep)
         rec.flush()
         rec.disconnect()
-        tmp.replace(out)
-    finally:
-        tmp.unlink(missing_ok=True)
     return {"frames": ep.num_frames, "event_slices": slices, "events": int(ep.info["num_events"]),
             "keysteps": ep.num_keysteps}

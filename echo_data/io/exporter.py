@@ -24,7 +24,6 @@ sensor_start_us + t, so `import-mcap` of the file recovers every event's t exact
 from __future__ import annotations
 
 import heapq
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -37,7 +36,7 @@ from echo_data.export.camera import camera_mount
 from echo_data.export.steps import EpisodeSteps
 from echo_data.io import msgdefs
 from echo_data.io.evt3 import Evt3Encoder
-from echo_data.outputs import check_output_path, temporary_name
+from echo_data.outputs import check_output_path, writing
 from echo_data.store import Dataset, EpisodeReader
 from echo_data.store.episode import EventArrays
 from echo_data.viz.colours import event_frame
@@ -172,26 +171,21 @@ def export_episode(root: Path, episode: int, out: Path, cfg: ExportConfig = Expo
     """
     ep = Dataset(root).episode(episode)
     out = check_output_path(out, (".mcap",))
-    tmp = temporary_name(out)
     types = {IMAGE_TOPIC: msgdefs.IMAGE, EVENT_FRAME_TOPIC: msgdefs.RAW_IMAGE, EVENTS_TOPIC: msgdefs.EVENT_PACKET,
              JOINTS_TOPIC: msgdefs.JOINT_STATE, POSE_TOPIC: msgdefs.POSE_STAMPED, KEYSTEPS_TOPIC: msgdefs.LOG,
              TF_TOPIC: msgdefs.TF_MESSAGE, CAMERA_INFO_TOPIC: msgdefs.CAMERA_INFO}
     counts = {t: 0 for t in types}
     streams = [s(ep, cfg) for s in (_frame_messages, _event_frame_messages, _packet_messages, _state_messages,
                                     _keystep_messages, _camera_messages)]
-    try:
-        with open(tmp, "wb") as f:
-            writer = Writer(f)
-            schemas = {t: writer.register_msgdef(ty, msgdefs.definition(ty)) for t, ty in types.items()}
-            info = ep.info
-            writer.add_metadata("echo", {"dataset": str(Path(root).resolve()), "episode": str(episode),
-                                         "task": info["task"], "instruction": info["instruction"], "ev": str(info["ev"])})
-            for ns, topic, msg in tqdm(heapq.merge(*streams, key=lambda m: m[0]), desc="export-mcap", unit="msg",
-                                       disable=not progress):
-                writer.write_message(topic, schemas[topic], msg, log_time=ns, publish_time=ns)
-                counts[topic] += 1
-            writer.finish()
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with writing(out) as tmp, open(tmp, "wb") as f:
+        writer = Writer(f)
+        schemas = {t: writer.register_msgdef(ty, msgdefs.definition(ty)) for t, ty in types.items()}
+        info = ep.info
+        writer.add_metadata("echo", {"dataset": str(Path(root).resolve()), "episode": str(episode),
+                                     "task": info["task"], "instruction": info["instruction"], "ev": str(info["ev"])})
+        for ns, topic, msg in tqdm(heapq.merge(*streams, key=lambda m: m[0]), desc="export-mcap", unit="msg",
+                                   disable=not progress):
+            writer.write_message(topic, schemas[topic], msg, log_time=ns, publish_time=ns)
+            counts[topic] += 1
+        writer.finish()
     return counts

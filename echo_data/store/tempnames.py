@@ -81,3 +81,10 @@ def sweep_dataset_temps(root: Path | str) -> None:
     for entry in os.scandir(root):
         if entry.is_dir(follow_symlinks=False) and not entry.name.startswith("."):
             sweep_dead_temps(entry.path)
+
+
+def sweep_temps_below(root: Path | str) -> None:
+    """Sweep `root` and every folder below it (an export's nested folders)."""
+    for folder, dirs, _ in os.walk(root):
+        dirs[:] = [d for d in dirs if _MARK not in d]  # a temp folder is removed whole, or belongs to a live writer
+        sweep_dead_temps(folder)

@@ -12,7 +12,7 @@ from pathlib import Path
 import av
 import numpy as np
 
-from echo_data.outputs import temporary_name
+from echo_data.outputs import output_temp
 from echo_data.store.errors import DatasetError
 
 CODEC = "libx264"
@@ -40,7 +40,7 @@ class H264Writer:
         self.path = Path(path)
         self.width, self.height = width, height
         self.frames = 0
-        self._tmp = temporary_name(self.path)
+        self._tmp = output_temp(self.path)
         self._container = av.open(str(self._tmp), mode="w", format="mp4")
         rate = Fraction(fps).limit_denominator(1001)
         self._stream = self._container.add_stream(CODEC, rate=rate, options={

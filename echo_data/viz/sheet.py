@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 
 from echo_data.events.volumes import stored_volumes
-from echo_data.outputs import check_output_path, temporary_name
+from echo_data.outputs import check_output_path, writing
 from echo_data.store.episode import EventArrays
 from echo_data.store.errors import DatasetError
 from echo_data.viz.colours import full_colour_count, net_polarity, shade, voxel_image
@@ -67,9 +67,5 @@ def write_png(image: np.ndarray, out: Path) -> None:
     ok, data = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
     if not ok:
         raise DatasetError(out, "could not encode the image as PNG", "report this with the command line")
-    tmp = temporary_name(out)
-    try:
+    with writing(out) as tmp:
         tmp.write_bytes(data.tobytes())
-        tmp.replace(out)
-    finally:
-        tmp.unlink(missing_ok=True)

@@ -1,5 +1,7 @@
 """`export-lerobot`: the LeRobotDataset v3.0 layout, values equal to the store's, exact stats, resume and errors."""
 import json
+import os
+import socket
 
 import av
 import numpy as np
@@ -14,6 +16,7 @@ from echo_data.export.lerobot import LeRobotConfig, export_lerobot
 from echo_data.export.steps import EpisodeSteps
 from echo_data.store import Dataset, DatasetError
 from echo_data.store.synthetic import synthetic_dataset
+from tests.processes import dead_pid
 
 EPISODES, FRAMES, SIZE = 3, 12, 32
 
@@ -153,8 +156,17 @@ def test_a_killed_export_resumes_after_its_last_part(source, tmp_path, monkeypat
         export_lerobot(source, out, progress=False)
     assert len(list((out / "meta" / "episodes").rglob("*.parquet"))) == 2
     assert not [p for p in out.rglob(".*") if p.is_file()]  # no temporary file left behind
+    host, pid = socket.gethostname(), dead_pid()  # what a SIGKILLed export leaves: temps of a dead process
+    dead = [out / fmt.DATA_PATH.format(chunk_index=0, file_index=2), out / "meta" / "info.json",
+            out / fmt.VIDEO_PATH.format(video_key=fmt.WRIST, chunk_index=0, file_index=2)]
+    dead = [p.with_name(f".{p.name}.tmp-{host}-{pid}") for p in dead]
+    live = out / "data" / f".other.parquet.tmp-{host}-{os.getpid()}"
+    for p in dead + [live]:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(b"half")
     monkeypatch.setattr(lerobot._Part, "add", add)
     result = export_lerobot(source, out, progress=False)
+    assert [p for p in dead if p.exists()] == [] and live.exists()
     assert (result.episodes_skipped, result.episodes_written) == (2, 1)
     info = json.loads((out / fmt.INFO_PATH).read_text())
     assert info["total_episodes"] == 3

@@ -21,6 +21,7 @@ from echo_data.store.synthetic import synthetic_config, synthetic_dataset
 from echo_data.store.validate import validate_dataset
 from echo_data.teacher import TeacherConfig
 from echo_data.teacher.random_model import save_random_dinov3
+from tests.processes import dead_pid
 
 SHARDS = 5
 
@@ -129,8 +130,7 @@ def test_every_temp_name_of_a_dead_writer_is_swept_on_the_next_run(dataset):
     import socket
 
     host = socket.gethostname()
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
-    pid = int(dead.stdout)
+    pid = dead_pid()
     shard = dataset / "shards" / "shard-00001"
     files = [dataset / f".dataset.json.tmp-{host}-{pid}", dataset / f".episodes.parquet.tmp-{host}-{pid}",
              dataset / "teacher" / f".pca.npz.tmp-{host}-{pid}", dataset / "imports" / f".input-0000.json.tmp-{host}-{pid}"]
