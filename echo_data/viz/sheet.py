@@ -11,7 +11,8 @@ from echo_data.outputs import check_output_path, writing
 from echo_data.store.episode import EventArrays
 from echo_data.store.errors import DatasetError
 from echo_data.viz.colours import full_colour_count, net_polarity, shade, voxel_image
-from echo_data.viz.panels import captioned, event_caption, frame_height, frame_image, legend_strip, row, to_height
+from echo_data.viz.panels import (captioned, event_caption, frame_height, frame_image, legend_strip, row, text_strip,
+                                  to_height)
 
 LEGEND_NOTE = ["shade: ON-OFF per pixel", "shade: ON-OFF"]
 
@@ -45,6 +46,20 @@ def contact_sheet(ep, scale: int = 2, voxels: bool = False, external: np.ndarray
         rows.append(row(panels))
     sheet = np.concatenate(rows, axis=0)
     return np.concatenate([legend_strip(sheet.shape[1], LEGEND_NOTE), sheet], axis=0)
+
+
+def decision_sheet(decisions: list[tuple[np.ndarray, EventArrays, str | list[str]]], title: str | list[str],
+                   event_size: tuple[int, int], scale: int = 3) -> np.ndarray:
+    """(2 * STRIP_HEIGHT + n * (H * scale + STRIP_HEIGHT), width, 3) uint8: a title strip and the ON/OFF legend, then
+    one row per decision of a closed-loop episode: its (H, W, 3) RGB frame with its caption beside the events of
+    its observation window (at the event sensor's aspect ratio), drawn as the contact sheet draws keysteps. A title
+    or caption may be several texts, longest first (panels.text_strip draws the first that fits)."""
+    rows = []
+    for rgb, events, caption in decisions:
+        height = rgb.shape[0] * scale
+        rows.append(row([captioned(to_height(rgb, height), caption), event_panel(events, event_size, height)]))
+    sheet = np.concatenate(rows, axis=0)
+    return np.concatenate([text_strip(sheet.shape[1], title), legend_strip(sheet.shape[1], LEGEND_NOTE), sheet], axis=0)
 
 
 def external_views(ep, camera: str, size: int) -> np.ndarray:

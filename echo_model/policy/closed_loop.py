@@ -19,7 +19,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -30,7 +29,7 @@ from echo_data.sim.demo import DEFAULT_MAX_FRAMES, demo_seed
 from echo_data.sim.env import WristEnv
 from echo_data.sim.tasks import TASKS, make_task
 from echo_data.store import DatasetError
-from echo_data.viz import event_frame, write_png
+from echo_data.viz import decision_sheet, write_png
 from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, MeanActionPilot, PlannerPilot, PolicyPilot, Rollout,
                                        run_chunks, run_keysteps)
 from echo_model.policy.saved import COMMAND, RUN_KIND, load_policy
@@ -271,17 +270,9 @@ def write_csv(cells: dict, path: Path) -> None:
 
 
 def rollout_sheet(rollout: Rollout, title: str, scale: int = 3) -> np.ndarray:
-    """(rows * H * scale, 2 * W * scale, 3) uint8: per decision, its RGB frame beside the events of its window."""
-    rows = []
-    for i, m in enumerate(rollout.moments):
-        h, w = m.rgb.shape[:2]
-        rgb = cv2.resize(m.rgb, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
-        ev = cv2.resize(event_frame(m.events, h, w), (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
-        row = np.concatenate([rgb, ev], axis=1)
-        cv2.putText(row, f"k{i} f{m.frame} {len(m.events)} ev", (3, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-                    (255, 255, 0), 1, cv2.LINE_AA)
-        rows.append(row)
-    header = np.full((20, rows[0].shape[1], 3), 255, np.uint8)
-    cv2.putText(header, f"{title} | {'success' if rollout.success else 'failure'}", (3, 14),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
-    return np.concatenate([header] + rows, axis=0)
+    """The episode's sheet (echo_data.viz.decision_sheet): per decision, its RGB frame beside its window's events."""
+    decisions = [(m.rgb, m.events, [f"decision {i}, frame {m.frame}", f"d{i} f{m.frame}"])
+                 for i, m in enumerate(rollout.moments)]
+    outcome = "success" if rollout.success else "failure"
+    return decision_sheet(decisions, [f"{title} | {outcome}", f"{outcome} | {title}"], rollout.moments[0].rgb.shape[:2],
+                          scale)

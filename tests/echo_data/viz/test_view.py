@@ -7,10 +7,10 @@ from typer.testing import CliRunner
 
 from cli.data import app
 from echo_data.store import Dataset
-from echo_data.viz import contact_sheet, episode_video
+from echo_data.viz import contact_sheet, decision_sheet, episode_video
 from echo_data.viz.colours import event_frame
 from echo_data.viz.h264 import even
-from echo_data.viz.panels import STRIP_HEIGHT, to_height
+from echo_data.viz.panels import STRIP_HEIGHT, STRIP_RGB, to_height
 from tests.echo_data.viz.datasets import EVENT_SIZE, RGB_SIZE, wide_sensor_dataset
 
 SCALE = 2
@@ -36,6 +36,24 @@ def test_contact_sheet_keeps_the_event_sensor_aspect_ratio(episode):
     panel = sheet[STRIP_HEIGHT + height + STRIP_HEIGHT:][:height, RGB_SIZE[1] * SCALE:]
     expected = to_height(event_frame(episode.events(ks["segment_t0_us"], ks["segment_t1_us"]), *EVENT_SIZE), height)
     np.testing.assert_array_equal(panel, expected)
+
+
+def test_decision_sheet_draws_frames_beside_their_window_events(episode):
+    """The closed-loop evaluation's sheet: a title strip, the legend, then per decision its frame and its window's
+    events, drawn like the contact sheet's rows."""
+    t = episode.t_us
+    decisions = [(episode.frame(f), episode.events(int(t[f - 1]), int(t[f])), f"decision {i}, frame {f}")
+                 for i, f in enumerate((1, 5))]
+    sheet = decision_sheet(decisions, "full | umbrella EV -4 | seed 1 | success", EVENT_SIZE, scale=SCALE)
+    height = RGB_SIZE[0] * SCALE
+    event_width = round(EVENT_SIZE[1] * height / EVENT_SIZE[0])
+    assert sheet.shape == (2 * STRIP_HEIGHT + 2 * (height + STRIP_HEIGHT), RGB_SIZE[1] * SCALE + event_width, 3)
+    top = 2 * STRIP_HEIGHT + height + STRIP_HEIGHT  # the second decision's row
+    np.testing.assert_array_equal(sheet[top:top + height, :RGB_SIZE[1] * SCALE], to_height(episode.frame(5), height))
+    expected = to_height(event_frame(decisions[1][1], *EVENT_SIZE), height)
+    np.testing.assert_array_equal(sheet[top:top + height, RGB_SIZE[1] * SCALE:], expected)
+    title = sheet[:STRIP_HEIGHT]
+    assert (title.min(axis=2) > 150).any() and (title == STRIP_RGB).all(axis=2).mean() > 0.5  # light text, dark strip
 
 
 def test_video_is_h264_at_the_frame_rate_with_every_frame(episode, tmp_path):
