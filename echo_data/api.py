@@ -256,6 +256,10 @@ class EchoDataset:
             raise IndexError(f"{self.root} has {n} episodes (0..{n - 1}), not {i}")
         return EchoEpisode(self.store.episode(self.episode_ids[int(i)]))
 
+    def episode_with_id(self, episode_id: int) -> EchoEpisode:
+        """The episode whose stored id is `episode_id` (the ids echo-data commands take, e.g. --episode)."""
+        return EchoEpisode(self.store.episode(int(episode_id)))
+
     def __getitem__(self, i: int) -> EchoEpisode:
         return self.episode(i)
 

@@ -31,13 +31,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from echo_data.events import episode_volume
+from echo_data.api import EchoDataset, EchoEpisode, open_dataset
 from echo_data.export import lerobot_format as fmt
 from echo_data.export import lerobot_stats as st
 from echo_data.export.lerobot_card import dataset_card
 from echo_data.export.steps import EpisodeSteps
 from echo_data.outputs import writing
-from echo_data.store import Dataset
 from echo_data.store.errors import DatasetError
 from echo_data.store.metadata import atomic_write_text
 from echo_data.store.tempnames import sweep_temps_below, temp_path
@@ -85,7 +84,7 @@ class Plan:
     params: dict
 
 
-def _plan(ds: Dataset, cfg: LeRobotConfig) -> Plan:
+def _plan(ds: EchoDataset, cfg: LeRobotConfig) -> Plan:
     rows = {int(r["episode"]): r for r in ds.episodes.to_pylist()}
     wanted = sorted(rows) if cfg.episodes is None else sorted(set(cfg.episodes))
     missing = [e for e in wanted if e not in rows]
@@ -101,7 +100,7 @@ def _plan(ds: Dataset, cfg: LeRobotConfig) -> Plan:
         task_of[e] = tasks.index(task)
     intervals, widths = [], set()
     for e in wanted:
-        ep = ds.episode(e)
+        ep = ds.episode_with_id(e)
         t = np.asarray(ep.t_us, np.int64)
         intervals.append(np.diff(t))
         widths.add((len(ep.steps.column("joints")[0]), len(ep.steps.column("action")[0])))
@@ -110,7 +109,7 @@ def _plan(ds: Dataset, cfg: LeRobotConfig) -> Plan:
                            "export episodes of one robot at a time (--episodes)")
     gaps = np.concatenate(intervals)
     fps = int(round(1e6 / float(np.median(gaps)))) if len(gaps) else 20
-    regular = all(_max_clock_error(ds.episode(e).t_us, fps) <= TIMESTAMP_TOLERANCE_US for e in wanted)
+    regular = all(_max_clock_error(ds.episode_with_id(e).t_us, fps) <= TIMESTAMP_TOLERANCE_US for e in wanted)
     num_joints, action_width = widths.pop()
     source = ds.meta["config"].get("source", "unknown")
     actions, action_doc = fmt.action_names(source, action_width)
@@ -125,13 +124,12 @@ def _max_clock_error(t_us: np.ndarray, fps: int) -> float:
     return float(np.abs((t - t[0]) - np.arange(len(t)) * 1e6 / fps).max()) if len(t) else 0.0
 
 
-def _event_volumes(ep, bins: int, f0: int, f1: int) -> np.ndarray:
+def _event_volumes(ep: EchoEpisode, bins: int, f0: int, f1: int, event_size: tuple[int, int]) -> np.ndarray:
     """(f1 - f0, bins, He, We) float32: frame f's volume of [t_us[f-1], t_us[f]); zeros for frame 0."""
-    height, width = ep.dataset.event_size
-    out = np.zeros((f1 - f0, bins, height, width), np.float32)
+    out = np.zeros((f1 - f0, bins, *event_size), np.float32)
     t = ep.t_us
     for i, f in enumerate(range(max(f0, 1), f1), start=max(f0, 1) - f0):
-        out[i] = episode_volume(ep, int(t[f - 1]), int(t[f]), bins)
+        out[i] = ep.volume(int(t[f - 1]), int(t[f]), bins)
     return out
 
 
@@ -154,8 +152,8 @@ class _Part:
 
     BATCH_FRAMES = 32  # frames per data row group: bounds the memory of large event volumes
 
-    def __init__(self, out: Path, part: int, plan: Plan, cfg: LeRobotConfig, rgb_size: tuple[int, int]):
-        self.out, self.part, self.plan, self.cfg = out, part, plan, cfg
+    def __init__(self, out: Path, part: int, plan: Plan, cfg: LeRobotConfig, ds: EchoDataset):
+        self.out, self.part, self.plan, self.cfg, self.event_size = out, part, plan, cfg, ds.event_size
         ids = fmt.part_indices(part)
         self.paths = {"data": out / fmt.DATA_PATH.format(**ids),
                       "video": out / fmt.VIDEO_PATH.format(video_key=fmt.WRIST, **ids),
@@ -165,7 +163,7 @@ class _Part:
         self.tmp = {k: temp_path(p) for k, p in self.paths.items() if k in ("data", "events")}
         self.data: pq.ParquetWriter | None = None
         self.events = pq.ParquetWriter(self.tmp["events"], fmt.EVENTS_SCHEMA)
-        height, width = rgb_size
+        height, width = ds.rgb_size
         self.video = H264Writer(self.paths["video"], plan.fps, width, height, cfg.video)
         self.rows: list[dict] = []
         self.event_rows = 0
@@ -177,14 +175,14 @@ class _Part:
         tmp = temp_path(self.paths["video"])
         return tmp.stat().st_size / MB if tmp.exists() else 0.0
 
-    def add(self, ep, episode_index: int, index_start: int) -> dict:
+    def add(self, ep: EchoEpisode, episode_index: int, index_start: int) -> dict:
         """Write one episode; returns its row of the episodes table."""
         plan, bins, n = self.plan, self.cfg.bins, ep.num_frames
         steps = EpisodeSteps.of(ep)
         t_rel = steps.t_us - steps.t_us[0]
         timestamps = (t_rel / 1e6 if plan.regular_clock else np.arange(n) / plan.fps).astype(np.float32)
         state = np.concatenate([steps.eef_pos, steps.eef_quat, steps.gripper[:, None], steps.joints], axis=1)
-        task = plan.task_of[ep.episode]
+        task = plan.task_of[ep.id]
         columns = {fmt.STATE: state, fmt.ACTION: steps.action, fmt.T_US: t_rel, "timestamp": timestamps,
                    "frame_index": np.arange(n), "episode_index": np.full(n, episode_index),
                    "index": index_start + np.arange(n), "task_index": np.full(n, task)}
@@ -194,13 +192,13 @@ class _Part:
         video_from = self.video.frames / plan.fps
         for f0 in range(0, n, self.BATCH_FRAMES):
             f1 = min(n, f0 + self.BATCH_FRAMES)
-            rgb = ep.rgb(f0, f1)
+            rgb = ep.rgb[f0:f1]
             for frame in rgb:
                 self.video.write(frame)
             rgb_stats.add(rgb.transpose(3, 0, 1, 2), f1 - f0)
             arrays = {fmt.STATE: _fixed(state[f0:f1]), fmt.ACTION: _fixed(steps.action[f0:f1])}
             if bins:
-                volumes = _event_volumes(ep, bins, f0, f1)
+                volumes = _event_volumes(ep, bins, f0, f1, self.event_size)
                 events_stats.add(st.volume_levels(volumes), f1 - f0)
                 arrays[fmt.EVENTS] = _volume_array(volumes)
             arrays[fmt.T_US] = pa.array(t_rel[f0:f1], pa.int64())
@@ -214,7 +212,7 @@ class _Part:
         stats[fmt.WRIST] = rgb_stats.stats()
         if events_stats:
             stats[fmt.EVENTS] = events_stats.stats()
-        events = ep.all_events()
+        events = ep.events()
         self.events.write_table(pa.table({"episode_index": np.full(len(events), episode_index, np.int64),
                                           "t_us": events.t, "x": events.x, "y": events.y, "p": events.p},
                                          schema=fmt.EVENTS_SCHEMA))
@@ -228,7 +226,7 @@ class _Part:
                "meta/episodes/chunk_index": ids["chunk_index"], "meta/episodes/file_index": ids["file_index"],
                "events/chunk_index": ids["chunk_index"], "events/file_index": ids["file_index"],
                "events/from_index": self.event_rows, "events/to_index": self.event_rows + len(events),
-               "echo/episode": ep.episode, "echo/task": info["task"], "echo/ev": float(info["ev"]),
+               "echo/episode": ep.id, "echo/task": info["task"], "echo/ev": float(info["ev"]),
                "echo/seed": int(info["seed"]), "echo/success": bool(info["success"]), "echo/source": info["source"],
                "echo/keystep_frames": ep.keysteps.column("frame").to_pylist()}
         for feature, s in stats.items():
@@ -284,7 +282,7 @@ def _prepare_out(out: Path, plan: Plan, overwrite: bool) -> list[dict]:
     return rows
 
 
-def _finish(out: Path, ds: Dataset, plan: Plan, cfg: LeRobotConfig, rows: list[dict]) -> None:
+def _finish(out: Path, ds: EchoDataset, plan: Plan, cfg: LeRobotConfig, rows: list[dict]) -> None:
     """meta/info.json, meta/stats.json, meta/tasks.parquet and the dataset card, from the episodes tables."""
     rows = sorted(rows, key=lambda r: r["episode_index"])
     names = sorted({k.split("/")[1] for k in rows[0] if k.startswith("stats/")})
@@ -325,7 +323,7 @@ def export_lerobot(root: Path, out: Path, cfg: LeRobotConfig = LeRobotConfig(), 
                    progress: bool = True) -> ExportResult:
     """Write (or resume) the LeRobotDataset v3.0 of the dataset at `root` into the folder `out`."""
     start = time.time()
-    ds = Dataset(root)
+    ds = open_dataset(root)
     out = Path(out)
     if not out.parent.is_dir():
         raise DatasetError(out.parent, "no such folder", f"create it first (mkdir -p {out.parent})")
@@ -341,9 +339,9 @@ def export_lerobot(root: Path, out: Path, cfg: LeRobotConfig = LeRobotConfig(), 
     part = None
     try:
         for i in tqdm(range(done, len(plan.episodes)), desc="export-lerobot", unit="episode", disable=not progress):
-            ep = ds.episode(plan.episodes[i])
+            ep = ds.episode_with_id(plan.episodes[i])
             if part is None:
-                part = _Part(out, part_index, plan, cfg, ds.rgb_size)
+                part = _Part(out, part_index, plan, cfg, ds)
             rows.append(part.add(ep, i, index))
             index += ep.num_frames
             frames += ep.num_frames
