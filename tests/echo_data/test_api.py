@@ -38,6 +38,9 @@ def test_episodes_frames_and_events_are_the_written_ones(bare):
     assert ep.steps.num_rows == 20 and ep.keysteps.num_rows == 4
     with pytest.raises(IndexError, match="2 episodes"):
         ds.episode(2)
+    assert ds.episode_with_id(1).id == 1 and np.array_equal(ds.episode_with_id(1).t_us, ep.t_us)
+    with pytest.raises(DatasetError, match="episode 7"):
+        ds.episode_with_id(7)
 
 
 def test_stage_arrays_and_their_absence(bare, staged):
