@@ -20,15 +20,18 @@ EXT_TRIGGER words) come out beside the events, on the same clock.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from echo_data.io import msgdefs, ros1
-from echo_data.io.caer import LibcaerCmpDecoder, decode_libcaer
-from echo_data.io.cdr import CdrCursor, CdrError, evt3_packet_heads, read_cd_events, read_event_packet
-from echo_data.io.evt3_pipeline import Evt3Pipeline
+from echo_data.io.cdr import CdrCursor, CdrError, read_cd_events, read_event_packet
 from echo_data.io.mcap_files import MessageRun
 from echo_data.store.episode import EventArrays, TriggerArrays
+
+if TYPE_CHECKING:  # the compiled decoders load numba: imported where an encoding needs them
+    from echo_data.io.caer import LibcaerCmpDecoder
+    from echo_data.io.evt3_pipeline import Evt3Pipeline
 
 ENCODINGS = ("evt3", "mono", "libcaer", "libcaer_cmp")
 STAMP_ANCHORS = ("first", "last")
@@ -124,22 +127,32 @@ class EventTopicDecoder:
         elif encoding == "mono":
             self._add_mono(payload, big_endian, time_base)
         elif encoding == "libcaer":
+            from echo_data.io.caer import decode_libcaer
+
             events, _ = decode_libcaer(payload, time_base)
             self._keep_on_sensor(events)
         else:  # libcaer_cmp
             if self._cmp is None:
+                from echo_data.io.caer import LibcaerCmpDecoder
+
                 self._cmp = LibcaerCmpDecoder(self.width, self.height)
             self._parts.append(self._cmp.decode(payload, time_base))
 
     def _evt3_pipeline(self) -> Evt3Pipeline:
         if self._evt3 is None:
+            from echo_data.io.evt3_pipeline import Evt3Pipeline
+
             self._evt3 = Evt3Pipeline(self.width, self.height, self.expected_messages)
         return self._evt3
 
     def add_run(self, run: MessageRun, log_times_ns: np.ndarray) -> None:
         """Decode a chunk's messages at once: little-endian evt3 packets have their headers read in compiled code
         and their payloads handed over as offsets; any other run goes message by message through `add`."""
-        heads = evt3_packet_heads(run.data, run.starts, run.ends) if self.msg_type in msgdefs.PACKET_TYPES else None
+        heads = None
+        if self.msg_type in msgdefs.PACKET_TYPES:
+            from echo_data.io.cdr_packets import evt3_packet_heads
+
+            heads = evt3_packet_heads(run.data, run.starts, run.ends)
         if (heads is None or not heads[-1].all() or self.encoding not in ("", "evt3")
                 or len(set(heads[1].tolist())) > 1 or len(set(heads[2].tolist())) > 1):
             for i in range(len(run)):  # the message-by-message path, and its errors
