@@ -12,12 +12,19 @@ from echo_data.store.errors import DatasetError
 from echo_data.store.tables import EPISODES_SCHEMA
 
 
+def parquet_table(path: Path) -> pa.Table:
+    """One parquet file as a table (through pq.ParquetFile, which does not import pyarrow.dataset as pq.read_table
+    does: a tenth of a second of every command's start)."""
+    with pq.ParquetFile(path) as f:
+        return f.read()
+
+
 def read_parquet(path: Path) -> pa.Table:
-    """pq.read_table with a DatasetError that names the file when it is missing or unreadable."""
+    """parquet_table with a DatasetError that names the file when it is missing or unreadable."""
     if not path.is_file():
         raise DatasetError(path, "missing", "the shard is incomplete: delete the shard directory and rerun the command that wrote it")
     try:
-        return pq.read_table(path)
+        return parquet_table(path)
     except (pa.ArrowException, OSError) as exc:
         raise DatasetError(path, f"unreadable parquet ({exc})",
                            "the file is truncated or corrupt: delete its shard directory and rerun the command that wrote it")

@@ -17,7 +17,7 @@ from echo_data.store.arrays import array_chunks, write_chunk
 from echo_data.store.claims import claim, dataset_lock
 from echo_data.store.episode import Episode
 from echo_data.store.errors import DatasetError, os_error
-from echo_data.store.index import check_placement, episodes_index, read_parquet
+from echo_data.store.index import check_placement, episodes_index, parquet_table, read_parquet
 from echo_data.store.metadata import config_differences, has_rgb, new_dataset_meta, read_dataset_json
 from echo_data.store.tables import EPISODES_SCHEMA, imu_table, keysteps_table, steps_table, triggers_table
 from echo_data.store.tempnames import replacing, sweep_dataset_temps, temp_path
@@ -275,9 +275,9 @@ def add_to_episodes_table(root: Path, shard: Path) -> None:
     """Merge one finished shard's rows into root/episodes.parquet, under a lock shared by the dataset's writers."""
     out = Path(root) / layout.EPISODES_PARQUET
     with dataset_lock(root, "episodes"):
-        new = pq.read_table(shard / layout.SHARD_EPISODES_PARQUET)
+        new = parquet_table(shard / layout.SHARD_EPISODES_PARQUET)
         if out.exists():
-            old = pq.read_table(out)
+            old = parquet_table(out)
             import pyarrow.compute as pc  # imported when needed: it costs ~0.2 s
 
             old = old.filter(pc.invert(pc.is_in(old.column("shard"), value_set=pa.array([shard.name]))))
