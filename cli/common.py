@@ -8,6 +8,8 @@ import typer
 from echo_data.store.errors import RESUME, DatasetError, os_error
 
 INTERRUPTED = 130  # the shell's code for a command ended by Ctrl-C
+DEVICE_HELP = "auto, cpu, cuda or cuda:N"
+RESUME_HELP = "continue the run in --out from its last checkpoint"
 
 
 @contextlib.contextmanager

@@ -3,7 +3,9 @@ dataclass field (its `help` metadata) and in the named recipes (echo_model.recip
 
 `@config_flags(TrainConfig, "pretrain")` adds `--batch-size` etc. for every field of TrainConfig to a typer
 command. A flag left out keeps the recipe's value (its help lists each recipe's); the command receives the flags
-that were given as `overrides={"batch_size": 8, ...}`.
+that were given as `overrides={"batch_size": 8, ...}`. `names=` picks some fields only and `into=` names the
+argument they arrive in, so one command can take flags of two configs (the model's and the training's). A field
+holding a named object (a policy Variant) takes its name on the command line.
 """
 from __future__ import annotations
 
@@ -14,31 +16,47 @@ import typing
 
 import typer
 
-from echo_model.recipes import RECIPES
+from echo_model.recipes import DEFAULT_RECIPE, RECIPES
+
+_FLAG_TYPES = (bool, int, float, str)
 
 
-def config_flags(cls, kind: str, field_of_recipe: str = "train"):
-    """Decorator: one `--field-name` option per field of `cls`; recipes of `kind` supply the defaults shown."""
+def _shown(value) -> str:
+    return str(getattr(value, "name", value))
+
+
+def config_flags(cls, kind: str, field_of_recipe: str = "train", names: tuple[str, ...] | None = None,
+                 into: str = "overrides"):
+    """Decorator: one `--field-name` option per field of `cls` (or per field in `names`); the `field_of_recipe`
+    config of the recipes of `kind` supplies the defaults shown; the command receives `into={field: value}`."""
     hints = typing.get_type_hints(cls)
-    fields = dataclasses.fields(cls)
+    fields = [f for f in dataclasses.fields(cls) if names is None or f.name in names]
 
     def decorate(command):
         signature = inspect.signature(command)
-        params = [p for p in signature.parameters.values() if p.name != "overrides"]
+        params = [p for p in signature.parameters.values() if p.name != into]
         for f in fields:
-            values = ", ".join(f"{r.name} {getattr(getattr(r, field_of_recipe), f.name)}" for r in RECIPES.values()
-                               if r.kind == kind)
-            option = typer.Option(None, "--" + f.name.replace("_", "-"),
+            values = ", ".join(f"{r.name} {_shown(getattr(getattr(r, field_of_recipe), f.name))}"
+                               for r in RECIPES.values() if r.kind == kind)
+            flag = "--" + f.name.replace("_", "-")
+            flag_type = hints[f.name] if hints[f.name] in _FLAG_TYPES else str
+            option = typer.Option(None, f"{flag}/--no-{flag[2:]}" if flag_type is bool else flag,
                                   help=f"{f.metadata['help']} (default: the recipe's; {values})")
             params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=option,
-                                            annotation=typing.Optional[hints[f.name]]))
+                                            annotation=typing.Optional[flag_type]))
 
         @functools.wraps(command)
         def wrapper(**kwargs):
             given = {f.name: kwargs.pop(f.name) for f in fields}
-            return command(**kwargs, overrides={k: v for k, v in given.items() if v is not None})
+            return command(**kwargs, **{into: {k: v for k, v in given.items() if v is not None}})
 
         wrapper.__signature__ = signature.replace(parameters=params)
         return wrapper
 
     return decorate
+
+
+def recipe_option(kind: str):
+    """The `--recipe NAME` option of a `kind` command, its help listing the registry's recipes of that kind."""
+    names = ", ".join(f"{r.name} ({r.doc})" for r in RECIPES.values() if r.kind == kind)
+    return typer.Option(DEFAULT_RECIPE, "--recipe", help=f"named settings, the flags below replace single values: {names}")

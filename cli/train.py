@@ -1,5 +1,5 @@
-"""`echo-train`: model training commands. Flags of the training settings come from TrainConfig (cli/config_flags.py)
-and their defaults from the named recipes (echo_model.recipes)."""
+"""`echo-train`: model training commands. Flags of the training and model settings come from TrainConfig and the
+model configs (cli/config_flags.py), their defaults from the named recipes (echo_model.recipes)."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -8,16 +8,13 @@ from pathlib import Path
 import typer
 
 from cli import train_policy
-from cli.common import user_errors
-from cli.config_flags import config_flags
+from cli.common import DEVICE_HELP, RESUME_HELP, user_errors
+from cli.config_flags import config_flags, recipe_option
+from echo_model.pretrain.config import PretrainConfig
 from echo_model.training.config import TrainConfig
 
 app = typer.Typer(help="ECHO training: event encoder pretraining and the policy.", no_args_is_help=True,
                   add_completion=False, rich_markup_mode=None)
-
-DEVICE_HELP = "auto, cpu, cuda or cuda:N"
-RESUME_HELP = "continue the run in --out from its last checkpoint"
-
 
 @app.callback()
 def main() -> None:
@@ -26,17 +23,16 @@ def main() -> None:
 
 @app.command()
 @config_flags(TrainConfig, "pretrain")
+@config_flags(PretrainConfig, "pretrain", "model", names=("variant",), into="model_overrides")
 def pretrain(
     datasets: list[Path] = typer.Argument(..., help="dataset directories with teacher features "
                                                     "(echo-data cache-teacher)"),
     out: Path = typer.Option(..., "--out", help="run directory: checkpoints, metrics.jsonl, held-out report"),
-    recipe: str = typer.Option("tiny", "--recipe", help="named settings: tiny (CPU) or paper (~60M-parameter "
-                                                        "encoder, GPUs); flags below replace single values"),
-    variant: str = typer.Option(None, "--variant", help="warp+synthesis (ECHO, the recipe's) or warp (ablation: warp "
-                                                        "head only, no gate)"),
+    recipe: str = recipe_option("pretrain"),
     device: str = typer.Option("auto", "--device", help=DEVICE_HELP),
     resume: bool = typer.Option(False, "--resume", help=RESUME_HELP),
     overrides: dict | None = None,
+    model_overrides: dict | None = None,
 ) -> None:
     """Pretrain the event encoder: warp + synthesis reconstruction of the teacher's future features, MDC, variance."""
     from echo_model.pretrain.trainer import pretrain as run_pretrain, report_table
@@ -45,7 +41,7 @@ def pretrain(
 
     try:
         chosen = find_recipe("pretrain", recipe)
-        model_config = replace(chosen.model, variant=variant) if variant is not None else chosen.model
+        model_config = replace(chosen.model, **model_overrides)
         train_config = replace(chosen.train, **overrides)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None

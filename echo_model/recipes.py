@@ -22,6 +22,7 @@ from echo_model.training.config import TrainConfig
 
 T = TypeVar("T")
 KINDS = ("pretrain", "policy")
+DEFAULT_RECIPE = "tiny"  # of both kinds: what runs on a CPU in minutes
 
 
 def lookup(table: Mapping[str, T], name: str, what: str) -> T:
@@ -77,7 +78,7 @@ def recipe_names(kind: str) -> list[str]:
     return [r.name for r in RECIPES.values() if r.kind == kind]
 
 
-def policy_config(name: str = "tiny", variant: str | None = None, mode: str | None = None,
+def policy_config(name: str = DEFAULT_RECIPE, variant: str | None = None, mode: str | None = None,
                   encoder: EncoderConfig | None = None, dense_keysteps: bool | None = None) -> PolicyConfig:
     """The policy recipe's model config with a Table I variant and a mode (`configure`); `encoder` (e.g. a
     pretrained run's) replaces the recipe's encoder config. None keeps the recipe's value."""

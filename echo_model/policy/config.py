@@ -102,11 +102,11 @@ class PolicyConfig:
     attention with `heads` heads of `head_dim`, pi0's mixture of two transformers.
     """
 
-    variant: Variant = field(default_factory=Variant)
+    variant: Variant = field(default_factory=Variant, metadata={"help": f"Table I row: {', '.join(VARIANTS)}"})
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     context: ContextConfig = field(default_factory=ContextConfig)
     foresight: ForesightConfig = field(default_factory=ForesightConfig)
-    mode: str = "keystep"
+    mode: str = field(default="keystep", metadata={"help": "keystep (H = 1: the next keystep pose) or chunk (H = 16)"})
     horizon: int = 1  # H: 1 in keystep mode (next target pose + gripper), 16 in chunk mode
     width: int = 512
     expert_width: int = 256
@@ -122,7 +122,9 @@ class PolicyConfig:
     # Keystep mode, ours (the paper samples keystep frames only): every frame is a sample whose target is the next
     # keystep, with the events since the last keystep, so a policy sees the in-between states it reaches in closed
     # loop, and 20 demos give ~15x more samples.
-    dense_keysteps: bool = False
+    dense_keysteps: bool = field(default=False, metadata={"help": "keystep mode: every frame is a sample aimed at the "
+                                                                  "next keystep (ours; the paper samples keystep "
+                                                                  "frames only)"})
     flow_steps: int = 10  # Euler steps from tau = 1 to 0 at inference
     tau_beta: tuple[float, float] = (1.5, 1.0)  # pi0: tau = 0.001 + 0.999 * Beta(1.5, 1)
     # w(step) = min(1, w0 + (1 - w0) * step / ramp). The paper leaves w open; ours lets the foresight queries and

@@ -50,8 +50,8 @@ class PretrainConfig:
     loss: LossConfig = field(default_factory=LossConfig)
     teacher_grid: int = 16  # DINOv3-ViT-L/16 at 256x256 -> 16x16 tokens
     teacher_dim: int = 256  # PCA dimension of the cached teacher features
-    # "warp+synthesis" is ECHO; "warp" drops the synthesis branch and the gate (u_hat = W), the ablation.
-    variant: str = "warp+synthesis"
+    variant: str = field(default="warp+synthesis", metadata={"help": "warp+synthesis (ECHO) or warp (the ablation: "
+                                                                     "warp head only, no synthesis branch, no gate)"})
 
     def __post_init__(self):
         if self.variant not in VARIANTS:

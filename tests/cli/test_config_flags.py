@@ -1,4 +1,5 @@
-"""echo-train's training flags come from TrainConfig: one flag per field, named after it, recipe defaults kept."""
+"""echo-train's flags come from TrainConfig and the model configs: one flag per field, named after it, help from the
+field's doc, recipe defaults kept."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,6 +10,8 @@ from typer.testing import CliRunner
 
 from cli.config_flags import config_flags
 from cli.train import app
+from echo_model.policy.config import PolicyConfig
+from echo_model.pretrain.config import PretrainConfig
 from echo_model.training.config import TrainConfig
 
 
@@ -35,3 +38,30 @@ def test_help_shows_every_field_with_the_recipes_defaults():
             assert "--" + f.name.replace("_", "-") in out
         assert shown in " ".join(out.split())
         assert "--variant" in out and "--recipe" in out
+
+
+def test_model_flags_come_from_the_model_configs_and_arrive_apart():
+    seen = {}
+
+    @config_flags(TrainConfig, "policy")
+    @config_flags(PolicyConfig, "policy", "model", names=("variant", "mode", "dense_keysteps"), into="model_overrides")
+    def command(overrides: dict | None = None, model_overrides: dict | None = None):
+        seen.update(overrides=overrides, model_overrides=model_overrides)
+
+    probe = typer.Typer()
+    probe.command()(command)
+    result = CliRunner().invoke(probe, ["--variant", "rgb", "--no-dense-keysteps", "--lr", "0.01"])
+    assert result.exit_code == 0, result.output
+    assert seen == {"overrides": {"lr": 0.01}, "model_overrides": {"variant": "rgb", "dense_keysteps": False}}
+
+
+def test_model_flag_help_is_the_field_doc_with_the_recipes_values():
+    fields = {f.name: f for f in dataclasses.fields(PolicyConfig)}
+    fields["pretrain_variant"] = next(f for f in dataclasses.fields(PretrainConfig) if f.name == "variant")
+    for command, names, shown in (("pretrain", ["pretrain_variant"], "tiny warp+synthesis, paper warp+synthesis"),
+                                  ("policy", ["variant", "mode", "dense_keysteps"], "tiny full, base full")):
+        out = " ".join(CliRunner().invoke(app, [command, "--help"], terminal_width=200).output.split())
+        for name in names:
+            assert " ".join(fields[name].metadata["help"].split()) in out
+        assert shown in out
+    assert "--dense-keysteps / --no-dense-keysteps" in out
