@@ -8,3 +8,5 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+DEFAULT_MAX_FRAMES = 400  # a demo's step budget: 20 s at 20 Hz; every scripted plan finishes well within it

@@ -10,11 +10,10 @@ from typing import Protocol
 
 import numpy as np
 
+from echo_data.sim import DEFAULT_MAX_FRAMES
 from echo_data.sim.env import FRAME_US, SUBSTEP_US, SUBSTEPS, WristEnv
 from echo_data.sim.geometry import mat_to_quat
 from echo_data.sim.planner import GRIPPER_OPEN, WaypointFollower
-
-DEFAULT_MAX_FRAMES = 400  # 20 s at 20 Hz; every scripted plan finishes well within it
 
 
 def demo_seed(seed: int, episode: int, attempt: int) -> int:

@@ -25,11 +25,12 @@ from tqdm import tqdm
 from echo_data.api import EchoDataset
 from echo_data.sensors import AdaptiveSampler, CameraConfig, EventConfig
 from echo_data.sensors.wrist import SensorSetup
-from echo_data.sim.demo import DEFAULT_MAX_FRAMES, demo_seed
+from echo_data.sim.demo import demo_seed
 from echo_data.sim.env import WristEnv
-from echo_data.sim.tasks import TASKS, make_task
+from echo_data.sim.tasks import make_task
 from echo_data.store import DatasetError
 from echo_data.viz import decision_sheet, write_png
+from echo_model.policy.eval_config import EvalConfig
 from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, MeanActionPilot, PlannerPilot, PolicyPilot, Rollout,
                                        run_chunks, run_keysteps)
 from echo_model.policy.saved import COMMAND, RUN_KIND, load_policy
@@ -39,29 +40,6 @@ PLANNER_ROW = "scripted planner"
 MEAN_ROW = "mean action"
 BUDGET_MARGIN = 1.5  # step budget: this many times the task's longest training demo
 EV_NAMES = {0.0: "N", -4.0: "D"}
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """tasks, evs: the columns. episodes per cell, seeded from `seed`. max_frames: step budget when the runs hold
-    no demos of a task (otherwise BUDGET_MARGIN x their longest). baselines: add the planner and mean rows."""
-
-    tasks: tuple[str, ...]
-    evs: tuple[float, ...] = (0.0, -4.0)
-    episodes: int = 25
-    seed: int = 1000
-    max_frames: int = DEFAULT_MAX_FRAMES
-    baselines: bool = True
-
-    def __post_init__(self):
-        unknown = [t for t in self.tasks if t not in TASKS]
-        if not self.tasks or unknown:
-            raise ValueError(f"--task: unknown task(s) {', '.join(unknown) or '(none given)'}; choose from "
-                             f"{', '.join(TASKS)}")
-        if not self.evs:
-            raise ValueError("--ev: give at least one exposure shift, e.g. --ev 0 --ev -4")
-        if self.episodes < 1 or self.max_frames < 2:
-            raise ValueError(f"--episodes must be >= 1 and --max-frames >= 2, got {self.episodes}, {self.max_frames}")
 
 
 @dataclass

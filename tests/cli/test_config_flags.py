@@ -8,9 +8,11 @@ import inspect
 import typer
 from typer.testing import CliRunner
 
-from cli.config_flags import config_flags
+from cli.config_flags import config_flags, dataclass_flags
+from cli.evaluate import app as eval_app
 from cli.train import app
 from echo_model.policy.config import PolicyConfig
+from echo_model.policy.eval_config import EvalConfig
 from echo_model.pretrain.config import PretrainConfig
 from echo_model.training.config import TrainConfig
 
@@ -65,3 +67,22 @@ def test_model_flag_help_is_the_field_doc_with_the_recipes_values():
             assert " ".join(fields[name].metadata["help"].split()) in out
         assert shown in out
     assert "--dense-keysteps / --no-dense-keysteps" in out
+
+
+def test_flags_of_a_config_without_recipes_default_to_its_fields():
+    seen = {}
+
+    @dataclass_flags(EvalConfig, ("evs", "episodes", "seed", "max_frames", "baselines"), into="settings")
+    def command(settings: dict | None = None):
+        seen.update(settings)
+
+    probe = typer.Typer()
+    probe.command()(command)
+    result = CliRunner().invoke(probe, ["--ev", "-2", "--episodes", "3", "--no-baselines"])
+    assert result.exit_code == 0, result.output
+    defaults = {f.name: f.default for f in dataclasses.fields(EvalConfig)}
+    assert seen == {"evs": (-2.0,), "episodes": 3, "seed": defaults["seed"], "max_frames": defaults["max_frames"],
+                    "baselines": False}
+    out = " ".join(CliRunner().invoke(eval_app, ["run", "--help"], terminal_width=200).output.split())
+    assert "[default: 0.0, -4.0]" in out and f"[default: {defaults['episodes']}]" in out
+    assert " ".join(dataclasses.fields(EvalConfig)[3].metadata["help"].split()) in out

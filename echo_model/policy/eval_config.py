@@ -1,0 +1,36 @@
+"""What `echo-eval run` evaluates (the columns and episodes of its Table I), in a module light enough for the command
+line: each field's `help` is its flag's help text (cli/config_flags.dataclass_flags), so a default lives here once."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from echo_data.sim import DEFAULT_MAX_FRAMES
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """tasks, evs: the columns. episodes per cell, seeded from `seed`. max_frames: step budget when the runs hold
+    no demos of a task (otherwise closed_loop.BUDGET_MARGIN x their longest). baselines: add the planner and mean
+    rows."""
+
+    tasks: tuple[str, ...]
+    evs: tuple[float, ...] = field(default=(0.0, -4.0), metadata={
+        "help": "exposure shift in stops; repeat (--ev 0 --ev -4)", "flag": "--ev"})
+    episodes: int = field(default=25, metadata={"help": "episodes per task and EV"})
+    seed: int = field(default=1000, metadata={
+        "help": "evaluation seeds demo_seed(SEED, i, 0); must differ from the training datasets' seeds"})
+    max_frames: int = field(default=DEFAULT_MAX_FRAMES, metadata={
+        "help": "step budget for tasks the runs have no demos of (otherwise 1.5x their longest demo)"})
+    baselines: bool = field(default=True, metadata={"help": "add the scripted-planner and mean-action rows"})
+
+    def __post_init__(self):
+        from echo_data.sim.tasks import TASKS
+
+        unknown = [t for t in self.tasks if t not in TASKS]
+        if not self.tasks or unknown:
+            raise ValueError(f"--task: unknown task(s) {', '.join(unknown) or '(none given)'}; choose from "
+                             f"{', '.join(TASKS)}")
+        if not self.evs:
+            raise ValueError("--ev: give at least one exposure shift, e.g. --ev 0 --ev -4")
+        if self.episodes < 1 or self.max_frames < 2:
+            raise ValueError(f"--episodes must be >= 1 and --max-frames >= 2, got {self.episodes}, {self.max_frames}")
