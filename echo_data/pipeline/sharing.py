@@ -42,6 +42,13 @@ class Split:
         return "" if self.num_shards == 1 else f" (part {self.shard_index} of {self.num_shards})"
 
 
+def shards_line(written: int, skipped: int, elsewhere: int, split: Split) -> str:
+    """What a stage run did with the shards, for its summary: '3 shards (part 0 of 2) (1 already done, 2 by another
+    run)'."""
+    by_another = f", {elsewhere} by another run" if elsewhere else ""
+    return f"{written} shards{split} ({skipped} already done{by_another})"
+
+
 @dataclass
 class Tally:
     """What a shared loop found: shards done before it started, shards another run finished meanwhile, and the

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from echo_data.pipeline.sharing import Split, Tally, check_refused, stage_shards
+from echo_data.pipeline.sharing import Split, Tally, check_refused, shards_line, stage_shards
 from echo_data.store import Dataset, DatasetError, Shard, StageConflict
 from echo_data.store.claims import dataset_lock
 from echo_data.store.layout import DATASET_JSON
@@ -50,10 +50,9 @@ class TeacherSummary:
     split: Split = Split()
 
     def __str__(self) -> str:
-        elsewhere = f", {self.shards_elsewhere} by another run" if self.shards_elsewhere else ""
-        return (f"teacher features for {self.keysteps} keysteps in {self.shards_written} shards{self.split} "
-                f"({self.shards_skipped} already done{elsewhere}), {self.grid}x{self.grid}x{self.dim} float16, "
-                f"PCA {self.pca}, {self.seconds:.1f} s on {self.device} -> {self.root}")
+        shards = shards_line(self.shards_written, self.shards_skipped, self.shards_elsewhere, self.split)
+        return (f"teacher features for {self.keysteps} keysteps in {shards}, {self.grid}x{self.grid}x{self.dim} "
+                f"float16, PCA {self.pca}, {self.seconds:.1f} s on {self.device} -> {self.root}")
 
 
 def keystep_frames(shard: Shard) -> list[tuple[int, int]]:

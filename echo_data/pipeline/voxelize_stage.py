@@ -19,7 +19,7 @@ from tqdm import tqdm
 from echo_data.events.volumes import VOXELS_ARRAY, episode_counts
 from echo_data.events.voxelize import VOXEL_BINS, counts_to_stored
 from echo_data.events.windows import interval_windows, keystep_windows
-from echo_data.pipeline.sharing import Split, Tally, check_refused, stage_shards
+from echo_data.pipeline.sharing import Split, Tally, check_refused, shards_line, stage_shards
 from echo_data.store import Dataset, DatasetError, EpisodeReader, Shard
 from echo_data.store.layout import ARRAYS_ZARR
 from echo_data.store.stages import begin_stage, write_shard_array
@@ -83,10 +83,9 @@ class VoxelizeSummary:
     split: Split = Split()
 
     def __str__(self) -> str:
-        elsewhere = f", {self.shards_elsewhere} by another run" if self.shards_elsewhere else ""
-        return (f"voxelized {self.shards_written} shards{self.split} ({self.shards_skipped} already done{elsewhere}): "
-                f"{self.volumes} volumes from {self.events} events of the written shards in {self.seconds:.1f} s "
-                f"-> {self.root}")
+        shards = shards_line(self.shards_written, self.shards_skipped, self.shards_elsewhere, self.split)
+        return (f"voxelized {shards}: {self.volumes} volumes from {self.events} events of the written shards in "
+                f"{self.seconds:.1f} s -> {self.root}")
 
 
 def shard_voxels(ds: Dataset, shard: Shard, config: VoxelizeConfig) -> np.ndarray:
