@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from store import random_episode, write_memmap  # noqa: E402
+from store import episode_flags, random_episodes, write_memmap  # noqa: E402
 
 from echo_data.loader import EventWindow, FrameSamples, collate  # noqa: E402
 from echo_data.store import DatasetWriter  # noqa: E402
@@ -51,17 +51,14 @@ def memmap_batch(maps, t_us, picks) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--episodes", type=int, default=6)
-    ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--events", type=int, default=2_000_000)
-    ap.add_argument("--size", type=int, default=128)
+    episode_flags(ap)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--batches", type=int, default=40)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
-    episodes = [random_episode(e, args.frames, args.events, args.size, rng) for e in range(args.episodes)]
+    episodes = random_episodes(args, rng)
     work = Path(tempfile.mkdtemp(prefix="echo-bench-loader-"))
     try:
         writer = DatasetWriter(work / "ds", {"bench": 1}, (args.size, args.size), (args.size, args.size))

@@ -74,16 +74,26 @@ def integrity_costs(root: Path, write_s: float) -> list[tuple[str, float, float]
             ("validate MB/s / read all", mib / full, mib / read), ("validate --quick s / read all", quick, read)]
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
+def episode_flags(ap: argparse.ArgumentParser) -> None:
+    """The flags of the random episodes a bench writes (random_episodes)."""
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--events", type=int, default=2_000_000)
     ap.add_argument("--size", type=int, default=128)
+
+
+def random_episodes(args: argparse.Namespace, rng: np.random.Generator) -> list[Episode]:
+    """The episodes of episode_flags."""
+    return [random_episode(e, args.frames, args.events, args.size, rng) for e in range(args.episodes)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    episode_flags(ap)
     ap.add_argument("--reads", type=int, default=2000)
     args = ap.parse_args()
     rng = np.random.default_rng(0)
-    episodes = [random_episode(e, args.frames, args.events, args.size, rng) for e in range(args.episodes)]
+    episodes = random_episodes(args, rng)
     nbytes = sum(ep.rgb.nbytes + len(ep.events) * 13 for ep in episodes)
     work = Path(tempfile.mkdtemp(prefix="echo-bench-store-"))
     try:
