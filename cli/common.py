@@ -1,4 +1,5 @@
-"""What every command shares: user errors become one `error:` line and a non-zero exit code."""
+"""What every command shares: user errors become one `error:` line and a non-zero exit code (2 for a flag to
+change, 1 for a problem with the data, 130 for Ctrl-C)."""
 from __future__ import annotations
 
 import contextlib
@@ -10,6 +11,12 @@ from echo_data.store.errors import RESUME, DatasetError, os_error
 INTERRUPTED = 130  # the shell's code for a command ended by Ctrl-C
 DEVICE_HELP = "auto, cpu, cuda or cuda:N"
 RESUME_HELP = "continue the run in --out from its last checkpoint"
+
+
+def usage_error(message: str) -> None:
+    """A flag the user has to change: one `error:` line (typer's boxed message would wrap it), exit 2."""
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(2)
 
 
 @contextlib.contextmanager

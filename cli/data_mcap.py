@@ -6,13 +6,7 @@ from typing import Optional
 
 import typer
 
-from cli.common import user_errors
-
-
-def _usage_error(message: str) -> None:
-    """A flag the user has to change: one `error:` line (typer's boxed message would wrap it), exit 2."""
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(2)
+from cli.common import usage_error, user_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -59,21 +53,21 @@ def register(app: typer.Typer) -> None:
         if keysteps != "auto":
             keystep_file = Path(keysteps)
             if not keystep_file.is_file():
-                _usage_error(f"--keysteps: no such file {keysteps}; give 'auto' or a JSON file of keystep frames")
+                usage_error(f"--keysteps: no such file {keysteps}; give 'auto' or a JSON file of keystep frames")
         if stamp_anchor not in ("first", "last"):
-            _usage_error(f"--stamp-anchor: {stamp_anchor!r}; give first or last")
+            usage_error(f"--stamp-anchor: {stamp_anchor!r}; give first or last")
         if frame_rate is not None and not frame_rate > 0:
-            _usage_error(f"--frame-rate: {frame_rate}; give a rate in Hz above 0")
+            usage_error(f"--frame-rate: {frame_rate}; give a rate in Hz above 0")
         for flag, paths in (("--proprio", [proprio] if proprio else []), ("--video", video or []),
                             ("--video-times", video_times or [])):
             for path in paths:
                 if not path.is_file():
-                    _usage_error(f"{flag}: no such file {path}")
+                    usage_error(f"{flag}: no such file {path}")
         size = None
         if sensor_size is not None:
             parts = sensor_size.lower().split("x")
             if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 for p in parts):
-                _usage_error(f"--sensor-size: {sensor_size!r}; give WIDTHxHEIGHT, e.g. 1280x720")
+                usage_error(f"--sensor-size: {sensor_size!r}; give WIDTHxHEIGHT, e.g. 1280x720")
             size = (int(parts[0]), int(parts[1]))
         cfg = ImportConfig(
             topics=TopicChoice(events_topic, image_topic, joints_topic, pose_topic, split_topic),
@@ -104,7 +98,7 @@ def register(app: typer.Typer) -> None:
         from echo_data.io.exporter import EVENTS_TOPIC, IMAGE_TOPIC, KEYSTEPS_TOPIC, ExportConfig, export_episode
 
         if out.suffix.lower() != ".mcap":
-            _usage_error(f"--out: {out}: use a .mcap file name")
+            usage_error(f"--out: {out}: use a .mcap file name")
         with user_errors():
             counts = export_episode(root, episode, out, ExportConfig(packet_us=packet_us))
         typer.echo(f"wrote {out}: episode {episode}, {counts[IMAGE_TOPIC]} frames, {counts[EVENTS_TOPIC]} event packets, "

@@ -6,20 +6,14 @@ from pathlib import Path
 import typer
 
 from cli import split_flags
-from cli.common import user_errors
-
-
-def _usage_error(message: str) -> None:
-    """A flag the user has to change: one `error:` line (typer's boxed message would wrap it), exit 2."""
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(2)
+from cli.common import usage_error, user_errors
 
 
 def _layers(text: str) -> tuple[int, ...]:
     try:
         return tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError:
-        _usage_error(f"--layers: expected comma-separated block numbers like 6,12,18,24, got {text!r}")
+        usage_error(f"--layers: expected comma-separated block numbers like 6,12,18,24, got {text!r}")
 
 
 def register(app: typer.Typer) -> None:
@@ -52,7 +46,7 @@ def register(app: typer.Typer) -> None:
                 summary = run_stage(root, weights, config, pca_file=pca, device=device, batch_size=batch_size,
                                     overwrite=overwrite, split=split)
         except TeacherError as exc:
-            _usage_error(f"{exc.flag}: {exc.message}")
+            usage_error(f"{exc.flag}: {exc.message}")
         except ValueError as exc:
-            _usage_error(str(exc))
+            usage_error(str(exc))
         typer.echo(str(summary))
