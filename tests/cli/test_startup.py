@@ -14,7 +14,12 @@ HEAVY = ("torch", "numba", "pyarrow", "zarr", "numpy", "cv2", "robosuite", "mujo
 PROBE = """
 import json, sys
 from pathlib import Path
+import typer
+from typer.testing import CliRunner
 import cli.data, cli.evaluate, cli.train
+for app in (cli.data.app, cli.evaluate.app, cli.train.app):
+    for command in [[]] + [[name] for name in typer.main.get_command(app).commands]:
+        assert CliRunner().invoke(app, [*command, "--help"]).exit_code == 0, command
 loaded = {"cli": [m for m in HEAVY if m in sys.modules]}
 from echo_data.io.importer import import_recordings
 import_recordings([Path(sys.argv[1])], Path(sys.argv[2]), progress=False)
@@ -23,7 +28,7 @@ print(json.dumps(loaded))
 """
 
 
-def test_cli_modules_load_no_heavy_library_and_an_aedat4_import_no_numba(tmp_path):
+def test_every_help_loads_no_heavy_library_and_an_aedat4_import_no_numba(tmp_path):
     code = f"HEAVY = {HEAVY!r}\n{PROBE}"
     done = subprocess.run([sys.executable, "-c", code, str(FIXTURES / "davis_dv_processing.aedat4"), str(tmp_path / "ds")],
                           capture_output=True, text=True, check=True)

@@ -1,5 +1,5 @@
-"""Runs that share a dataset: `--num-shards K --shard-index i` splits on separate processes give the bytes of one
-run; runs started at once on the same work share it through claims; a killed run leaves no claim and no temp."""
+"""Runs that share a dataset: the parts of a `--num-shards K --shard-index i` split give the bytes of one run; runs
+started at once on the same work share it through claims; a killed run leaves no claim and no temp."""
 import re
 import shutil
 import signal
@@ -11,7 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from cli.data import app
 from echo_data.pipeline.sharing import Split, Tally, claimed
 from echo_data.pipeline.teacher_stage import FEATURES_ARRAY, PCA_FILE, cache_teacher
 from echo_data.pipeline.voxelize_stage import voxelize_dataset
@@ -52,11 +54,15 @@ def voxelize_processes(root: Path, *extra: list[str]) -> list[str]:
     return [out.strip() for out, _ in outs]
 
 
-def test_a_split_over_two_processes_gives_the_bytes_of_one_run(dataset, tmp_path):
+def test_a_split_over_two_machines_gives_the_bytes_of_one_run(dataset, tmp_path):
+    """The parts of a SLURM array, one after the other through the CLI (runs at once are the next test's)."""
     one = Path(shutil.copytree(dataset, tmp_path / "one"))
     voxelize_dataset(one, progress=False)
-    summaries = voxelize_processes(dataset, ["--num-shards", "2", "--shard-index", "0"],
-                                   ["--num-shards", "2", "--shard-index", "1"])
+    summaries = []
+    for part in ("0", "1"):
+        result = CliRunner().invoke(app, ["voxelize", str(dataset), "--num-shards", "2", "--shard-index", part])
+        assert result.exit_code == 0, result.output
+        summaries.append(result.stdout.strip().splitlines()[-1])
     assert summaries[0].startswith("voxelized 2 shards (part 0 of 2) (0 already done)")
     assert summaries[1].startswith("voxelized 3 shards (part 1 of 2) (0 already done)")
     assert stored(dataset, "voxels") == stored(one, "voxels")

@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -180,11 +178,3 @@ def test_cli(weights, tmp_path):
     assert result.exit_code == 1 and "Traceback" not in result.output
     (line,) = error_lines(result.output)
     assert "dataset.json" in line and "--overwrite" in line
-
-
-def test_help_does_not_import_torch():
-    code = ("import sys; from typer.testing import CliRunner; from cli.data import app; "
-            "r = CliRunner().invoke(app, ['cache-teacher', '--help']); "
-            "assert r.exit_code == 0 and '--weights' in r.output; print('torch' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
