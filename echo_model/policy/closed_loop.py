@@ -2,7 +2,8 @@
 
 Rows are the runs (each a Table I variant) plus two reference rows: the scripted planner through the same loop (the
 sanity row: what the controller can do on these seeds) and the first run's mean action (the trivial baseline).
-Columns are task x EV (N = 0, D = -4 when those are evaluated), plus the mean over tasks per EV.
+Columns are task x EV (N = 0, D = -4 when those are evaluated), plus the mean over tasks per EV with a 95% interval,
+and every row's mean is compared with the first row's on the same seeds (echo_model.policy.success_table).
 
 Episodes are seeded from `--seed`: episode i uses `demo_seed(seed, i, 0)`, the rule `echo-data generate` uses, so
 seeds are held out from training by choosing another `--seed` than the datasets'; a seed that a run trained on is
@@ -12,7 +13,6 @@ tables (`<out>` Markdown, `<out>.csv`) and the contact sheet (`<out>.png`) are w
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import time
@@ -34,12 +34,12 @@ from echo_model.policy.eval_config import EvalConfig
 from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, MeanActionPilot, PlannerPilot, PolicyPilot, Rollout,
                                        run_chunks, run_keysteps)
 from echo_model.policy.saved import COMMAND, RUN_KIND, load_policy
+from echo_model.policy.success_table import markdown_table, write_csv
 from echo_model.training.run_dir import read_record, resolve_datasets
 
 PLANNER_ROW = "scripted planner"
 MEAN_ROW = "mean action"
 BUDGET_MARGIN = 1.5  # step budget: this many times the task's longest training demo
-EV_NAMES = {0.0: "N", -4.0: "D"}
 
 
 @dataclass
@@ -121,9 +121,11 @@ class EvalSummary:
 
 
 def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str = "cpu",
-             progress: bool = True, data: list[Path] | None = None) -> EvalSummary:
+             progress: bool = True, data: list[Path] | None = None, rollouts: bool = True) -> EvalSummary:
     """Roll out every row on every task x EV cell (see the module doc) and write the tables and contact sheet.
     data: where the runs' datasets are now, when they moved since training (matched by fingerprint).
+    rollouts=False runs nothing and writes the tables from the episodes in the log (a row evaluated on some of the
+    tasks by an earlier call then shows those only).
 
     The progress bar counts control frames against the step budgets of the episodes still to run and moves at
     every decision, so its time left is an upper bound that tightens as episodes succeed early."""
@@ -146,10 +148,12 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
         rows += [(PLANNER_ROW, "planner", runs[0]), (f"{MEAN_ROW} ({runs[0].path.name})", "mean", runs[0])]
     labels = [label for label, _, _ in rows]
     log_path = out.with_suffix(".jsonl")
-    done = _read_log(log_path)
+    done = _read_log(log_path, seeds)
     out.parent.mkdir(parents=True, exist_ok=True)
     todo = [(label, kind, run, task, float(ev), i) for task in config.tasks for label, kind, run in rows
             for ev in config.evs for i in range(config.episodes) if (label, task, float(ev), i) not in done]
+    if not rollouts:
+        todo = []
     budgets = [run.step_budget(task, config.max_frames) for _, _, run, task, _, _ in todo]
     bar = tqdm(total=sum(budgets), desc="echo-eval", unit="frame", disable=not progress or not todo)
     sheet_key = (rows[0][0], config.tasks[0], float(config.evs[0]), 0)
@@ -184,67 +188,27 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
         bar.close()
         for env in envs.values():
             env.close()
-    cells = summarize(done, labels, config)
-    out.write_text(markdown_table(cells, labels, config) + "\n")
-    write_csv(cells, out.with_suffix(".csv"))
+    out.write_text(markdown_table(done, labels, config) + "\n")
+    write_csv(done, labels, config, out.with_suffix(".csv"))
     total = len(rows) * len(config.tasks) * len(config.evs) * config.episodes
     return EvalSummary(out, len(rows), len(config.tasks) * len(config.evs), total, len(todo),
                        time.perf_counter() - started)
 
 
-def _read_log(path: Path) -> dict[tuple, dict]:
-    """Finished episodes by (row, task, ev, episode); a last line cut short by a crash is ignored."""
+def _read_log(path: Path, seeds: list[int]) -> dict[tuple, dict]:
+    """Finished episodes by (row, task, ev, episode) whose seed is `seeds[episode]` (a log written with another
+    --seed holds other episodes under the same indices); a last line cut short by a crash is ignored."""
     done = {}
     if path.is_file():
         for ln in path.read_text().splitlines():
             try:
                 r = json.loads(ln)
-                done[(r["row"], r["task"], float(r["ev"]), int(r["episode"]))] = r
+                key = (r["row"], r["task"], float(r["ev"]), int(r["episode"]))
             except (json.JSONDecodeError, KeyError):
                 continue
+            if key[3] < len(seeds) and r.get("seed") == seeds[key[3]]:
+                done[key] = r
     return done
-
-
-def summarize(done: dict[tuple, dict], rows: list[str], config: EvalConfig) -> dict[tuple[str, str, float], tuple[int, int]]:
-    """(row, task, ev) -> (successes, episodes) over the configured episodes."""
-    cells = {}
-    for row in rows:
-        for task in config.tasks:
-            for ev in config.evs:
-                results = [done[(row, task, float(ev), i)]["success"] for i in range(config.episodes)
-                           if (row, task, float(ev), i) in done]
-                cells[(row, task, float(ev))] = (int(sum(results)), len(results))
-    return cells
-
-
-def _ev_name(ev: float) -> str:
-    return EV_NAMES.get(float(ev), f"EV{ev:g}")
-
-
-def markdown_table(cells: dict, rows: list[str], config: EvalConfig) -> str:
-    """Rows = runs, columns = task x EV success rate (%), then the mean over tasks per EV."""
-    evs = [float(e) for e in config.evs]
-    head = [f"{t} {_ev_name(e)}" for t in config.tasks for e in evs] + [f"SR {_ev_name(e)}" for e in evs]
-    lines = [f"Success rate (%) over {config.episodes} episodes per cell (seeds from --seed {config.seed}); "
-             f"N = EV 0, D = EV -4.", "", "| row | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
-    for row in rows:
-        rates = {(t, e): _rate(*cells[(row, t, e)]) for t in config.tasks for e in evs}
-        means = [np.mean([rates[(t, e)] for t in config.tasks]) for e in evs]
-        values = [f"{rates[(t, e)]:.0f}" for t in config.tasks for e in evs] + [f"{m:.1f}" for m in means]
-        lines.append(f"| {row} | " + " | ".join(values) + " |")
-    return "\n".join(lines)
-
-
-def _rate(successes: int, episodes: int) -> float:
-    return 100.0 * successes / episodes if episodes else float("nan")
-
-
-def write_csv(cells: dict, path: Path) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["row", "task", "ev", "successes", "episodes", "success_rate"])
-        for (row, task, ev), (s, n) in cells.items():
-            w.writerow([row, task, ev, s, n, f"{_rate(s, n):.1f}"])
 
 
 def rollout_sheet(rollout: Rollout, title: str, scale: int = 3) -> np.ndarray:

@@ -17,7 +17,7 @@ from echo_data.sim.tasks import make_task
 from echo_data.store import DatasetError, DatasetWriter, EventArrays
 from echo_data.store.synthetic import synthetic_episode
 from echo_model.training.config import TrainConfig
-from echo_model.policy.closed_loop import EvalConfig, eval_seeds, evaluate, markdown_table, summarize
+from echo_model.policy.closed_loop import EvalConfig, eval_seeds, evaluate
 from echo_model.policy.model import EchoPolicy
 from echo_model.policy.conventions import pose_action
 from echo_model.policy.rollout import (MeanActionPilot, Moment, PlannerPilot, PolicyPilot, event_volume, run_chunks, run_keysteps, waypoint_from_action)
@@ -155,9 +155,14 @@ def test_echo_eval_writes_tables_sheet_and_resumes(policy_run, tmp_path):
     assert all(ln["frames"] <= 3 and ln["seed"] == eval_seeds(config)[0] for ln in lines)
     table = out.read_text()
     assert "| laptop N | laptop D | SR N | SR D |" in table and "scripted planner" in table and "mean action" in table
-    assert out.with_suffix(".png").is_file() and out.with_suffix(".csv").read_text().count("\n") == 7
+    assert out.with_suffix(".png").is_file() and out.with_suffix(".csv").read_text().count("\n") == 13
     again = evaluate([policy_run], config, out, progress=False)
     assert again.new == 0 and out.with_suffix(".jsonl").read_text().count("\n") == 6
+    # the log's episodes of --seed 1000 are not taken for those of another seed under the same indices
+    other = EvalConfig(tasks=("laptop",), evs=(0.0,), episodes=1, seed=1001, max_frames=4)
+    assert evaluate([policy_run], other, out, progress=False, rollouts=False).new == 0
+    assert "| laptop N | SR N |" in out.read_text() and out.read_text().count("| – | – |") == 3
+    assert evaluate([policy_run], other, out, progress=False).new == 3
     with pytest.raises(DatasetError, match="training episodes"):
         evaluate([policy_run], EvalConfig(tasks=("laptop",), episodes=1, seed=TRAINING_SEED), tmp_path / "x.md",
                  progress=False)
@@ -166,16 +171,3 @@ def test_echo_eval_writes_tables_sheet_and_resumes(policy_run, tmp_path):
     assert bad.exit_code == 2 and "unknown task" in bad.output
     missing = runner.invoke(app, ["run", str(tmp_path / "none"), "--task", "laptop", "--out", str(tmp_path / "z.md")])
     assert missing.exit_code == 1 and missing.output.startswith("error:") and "Traceback" not in missing.output
-
-
-def test_table_means_and_rates():
-    config = EvalConfig(tasks=("laptop", "fridge"), evs=(0.0, -4.0), episodes=2)
-    done = {}
-    for task, ev, wins in (("laptop", 0.0, [1, 1]), ("laptop", -4.0, [1, 0]), ("fridge", 0.0, [0, 0]),
-                           ("fridge", -4.0, [1, 1])):
-        for i, w in enumerate(wins):
-            done[("a", task, ev, i)] = {"success": bool(w)}
-    cells = summarize(done, ["a"], config)
-    assert cells[("a", "laptop", -4.0)] == (1, 2)
-    row = markdown_table(cells, ["a"], config).splitlines()[-1]
-    assert row == "| a | 100 | 50 | 0 | 100 | 50.0 | 75.0 |"
