@@ -29,8 +29,8 @@ def evaluate_offline(model: EchoPolicy, samples: PolicySamples, batch_size: int,
         truth = batch["actions"]
         noise = torch.randn(truth.shape, generator=generator, device=device)
         predicted = model.sample_actions(batch, noise=noise)
-        errors["policy"].append(_action_errors(predicted, truth))
-        errors["mean action"].append(_action_errors(model.action_mean.expand_as(truth), truth))
+        errors["policy"].append(action_errors(predicted, truth))
+        errors["mean action"].append(action_errors(model.action_mean.expand_as(truth), truth))
     model.train(was_training)
     report = {"samples": int(sum(len(e["position_m"]) for e in errors["policy"]))}
     for method, parts in errors.items():
@@ -38,7 +38,9 @@ def evaluate_offline(model: EchoPolicy, samples: PolicySamples, batch_size: int,
     return report
 
 
-def _action_errors(predicted: torch.Tensor, truth: torch.Tensor) -> dict[str, np.ndarray]:
+def action_errors(predicted: torch.Tensor, truth: torch.Tensor) -> dict[str, np.ndarray]:
+    """Per action of (..., 10) predictions against the truth: position error (m), rotation error (deg) between the
+    6D rotations, and whether the gripper command has the same sign (1.0 / 0.0)."""
     p, t = predicted.reshape(-1, predicted.shape[-1]).cpu().double().numpy(), truth.reshape(-1, truth.shape[-1]).cpu().double().numpy()
     relative = np.einsum("nji,njk->nik", rot6d_to_matrix(p[:, 3:9]), rot6d_to_matrix(t[:, 3:9]))
     angle = np.degrees(np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1) / 2, -1, 1)))

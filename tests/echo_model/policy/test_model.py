@@ -119,6 +119,21 @@ def test_padded_tokens_do_not_change_actions():
     assert not torch.allclose(model.sample_actions(changed, noise=noise), ref)
 
 
+def test_pad_masked_images_do_not_change_actions():
+    torch.manual_seed(2)
+    config = small_config("rgb+event")
+    model = EchoPolicy(config).eval()
+    batch, noise = random_batch(config), torch.randn(3, 1, ACTION_DIM)
+    masked = torch.tensor([False, True, False])
+    ref = model.sample_actions(batch, noise=noise, image_keep=masked)
+    other = dict(batch, rgb=255 - batch["rgb"])
+    out = model.sample_actions(other, noise=noise, image_keep=masked)
+    torch.testing.assert_close(out[[0, 2]], ref[[0, 2]], rtol=0, atol=1e-6)  # masked samples ignore their image
+    assert not torch.allclose(out[1], ref[1])  # the kept one does not
+    torch.testing.assert_close(model.sample_actions(batch, noise=noise, image_keep=torch.ones(3, dtype=torch.bool)),
+                               model.sample_actions(batch, noise=noise), rtol=0, atol=0)
+
+
 def test_state_does_not_reach_the_prefix():
     """Segments are block-causal: the prefix (and so the foresight readout) never sees the expert's tokens."""
     torch.manual_seed(2)
