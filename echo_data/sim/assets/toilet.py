@@ -26,6 +26,9 @@ class ToiletSize:
 
 
 TOILET_BODY, SEAT_BODY, SEAT_JOINT = "toilet", "toilet_seat", "toilet_seat_hinge"
+# Hinge to cistern front (m). The raised seat leans back past vertical, so its plate (15.8 cm long, 12 mm thick)
+# reaches 3.9 cm behind the hinge at 100 deg: with less room the cistern pushes it forward and it falls shut.
+TANK_GAP = 0.042
 
 
 def toilet_asset(size: ToiletSize = ToiletSize()) -> Asset:
@@ -48,8 +51,8 @@ def toilet_asset(size: ToiletSize = ToiletSize()) -> Asset:
         cylinder("toilet_bowl", r, h / 2, (0, 0, h / 2), "toilet_ceramic"),
         box("toilet_bowl_front", (r * 0.6, r * 0.8, h / 2), (r * 0.45, 0, h / 2), "toilet_ceramic"),
         cylinder("toilet_water_disc", r * 0.7, 0.001, (0.01, 0, h + 0.0005), "toilet_water", collide=False),
-        box("toilet_tank", (tx, ty, tz), (-r - tx - 0.012, 0, tz), "toilet_ceramic"),
-        box("toilet_tank_lid", (tx + 0.005, ty + 0.005, 0.006), (-r - tx - 0.012, 0, 2 * tz + 0.006), "toilet_seat_mat"),
+        box("toilet_tank", (tx, ty, tz), (-r - tx - TANK_GAP, 0, tz), "toilet_ceramic"),
+        box("toilet_tank_lid", (tx + 0.005, ty + 0.005, 0.006), (-r - tx - TANK_GAP, 0, 2 * tz + 0.006), "toilet_seat_mat"),
         seat,
     ])
     return Asset(assets=mats, bodies=[toilet])
