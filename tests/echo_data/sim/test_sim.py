@@ -99,6 +99,16 @@ def test_seed_sets_object_poses_within_their_ranges(name):
             assert np.deg2rad(r.yaw_deg[0]) - 1e-9 <= pose.yaw <= np.deg2rad(r.yaw_deg[1]) + 1e-9
 
 
+@pytest.mark.parametrize("name", list(TASKS))
+def test_no_task_is_done_while_the_arm_holds_still(name):
+    env = env_of(name)
+    for seed in (3, 4):
+        env.reset_episode(seed)
+        for _ in range(20):  # 1 s
+            env.control_step(env.hold_action(GRIPPER_OPEN))
+        assert not env.task.success(env), f"{name} seed {seed} succeeded without the robot"
+
+
 def test_reset_is_exact_within_one_environment():
     """hard_reset=False reuses one simulator for many episodes: a seed must replay identically after others."""
     env = env_of("frame")
