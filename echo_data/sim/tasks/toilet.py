@@ -21,6 +21,9 @@ class ToiletTask(PushToCloseTask):
     panel_half_thickness = SIZE.seat_half[2]
     push_radius = 0.9 * SIZE.seat_length
     mid_deg = 45.0
+    # The raised seat stands upright: from 4 cm above its top the down-looking wrist camera sees only its edge, from
+    # 10 cm it sees the seat's front face (target share 1.4-4.3% at "above panel" on seeds 0-3, 0.02% at 4 cm).
+    approach_lift = 0.10
 
     def build(self):
         return toilet_asset(SIZE)
