@@ -19,6 +19,8 @@ def register(app: typer.Typer) -> None:
                                                            "--task fridge)"),
         out: Path = typer.Option(Path("results.md"), "--out", help="Markdown table; .csv, .jsonl (per episode, "
                                                                    "resumes) and .png (contact sheet) beside it"),
+        log: Path = typer.Option(None, "--log", help="per-episode log to read and append to (default: the .jsonl "
+                                                     "beside --out); one log can feed several tables"),
         table_only: bool = typer.Option(False, "--table-only", help="roll nothing out: write the tables from the "
                                                                     "episodes already in the .jsonl log"),
         device: str = typer.Option("cpu", "--device", help="cpu, cuda or cuda:N"),
@@ -32,7 +34,8 @@ def register(app: typer.Typer) -> None:
         with user_errors():
             try:
                 config = EvalConfig(tasks=tuple(task), **settings)
-                summary = evaluate(runs, config, out, device=device, data=data or None, rollouts=not table_only)
+                summary = evaluate(runs, config, out, device=device, data=data or None, rollouts=not table_only,
+                                   log=log)
             except ValueError as exc:
                 raise typer.BadParameter(str(exc)) from None
         typer.echo(out.read_text())

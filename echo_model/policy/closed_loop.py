@@ -8,8 +8,9 @@ and every row's mean is compared with the first row's on the same seeds (echo_mo
 Episodes are seeded from `--seed`: episode i uses `demo_seed(seed, i, 0)`, the rule `echo-data generate` uses, so
 seeds are held out from training by choosing another `--seed` than the datasets'; a seed that a run trained on is
 refused. The sensors are set up from the run's training datasets (event preset, camera, sampler) with the
-evaluated EV. Every finished episode is appended to `<out>.jsonl` at once; a rerun skips what is there, and the
-tables (`<out>` Markdown, `<out>.csv`) and the contact sheet (`<out>.png`) are written from it.
+evaluated EV. Every finished episode is appended to the log (`<out>.jsonl` unless another is named) at once; a rerun
+skips what is there, and the tables (`<out>` Markdown, `<out>.csv`) and the contact sheet (`<out>.png`) are written
+from it. Tables of other rows or tasks (the ablations beside Table I, say) can be drawn from the same log.
 """
 from __future__ import annotations
 
@@ -121,11 +122,12 @@ class EvalSummary:
 
 
 def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str = "cpu",
-             progress: bool = True, data: list[Path] | None = None, rollouts: bool = True) -> EvalSummary:
+             progress: bool = True, data: list[Path] | None = None, rollouts: bool = True,
+             log: Path | None = None) -> EvalSummary:
     """Roll out every row on every task x EV cell (see the module doc) and write the tables and contact sheet.
     data: where the runs' datasets are now, when they moved since training (matched by fingerprint).
     rollouts=False runs nothing and writes the tables from the episodes in the log (a row evaluated on some of the
-    tasks by an earlier call then shows those only).
+    tasks by an earlier call then shows those only). log: the episode log (default `out` with suffix .jsonl).
 
     The progress bar counts control frames against the step budgets of the episodes still to run and moves at
     every decision, so its time left is an upper bound that tightens as episodes succeed early."""
@@ -147,7 +149,7 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
     if config.baselines:
         rows += [(PLANNER_ROW, "planner", runs[0]), (f"{MEAN_ROW} ({runs[0].path.name})", "mean", runs[0])]
     labels = [label for label, _, _ in rows]
-    log_path = out.with_suffix(".jsonl")
+    log_path = Path(log) if log is not None else out.with_suffix(".jsonl")
     done = _read_log(log_path, seeds)
     out.parent.mkdir(parents=True, exist_ok=True)
     todo = [(label, kind, run, task, float(ev), i) for task in config.tasks for label, kind, run in rows

@@ -163,6 +163,11 @@ def test_echo_eval_writes_tables_sheet_and_resumes(policy_run, tmp_path):
     assert evaluate([policy_run], other, out, progress=False, rollouts=False).new == 0
     assert "| laptop N | SR N |" in out.read_text() and out.read_text().count("| – | – |") == 3
     assert evaluate([policy_run], other, out, progress=False).new == 3
+    # another table drawn from the same log rolls nothing out and shows the same cells
+    elsewhere = tmp_path / "ablations.md"
+    shared = evaluate([policy_run], config, elsewhere, progress=False, log=out.with_suffix(".jsonl"))
+    assert shared.new == 0 and not elsewhere.with_suffix(".jsonl").exists()
+    assert elsewhere.read_text().splitlines()[4] == table.splitlines()[4]
     with pytest.raises(DatasetError, match="training episodes"):
         evaluate([policy_run], EvalConfig(tasks=("laptop",), episodes=1, seed=TRAINING_SEED), tmp_path / "x.md",
                  progress=False)
