@@ -37,6 +37,7 @@ def toilet_asset(size: ToiletSize = ToiletSize()) -> Asset:
     sx, sy, sz = size.seat_half
     tx, ty, tz = size.tank_half
     hx, hy, hz = size.hinge_local
+    tank_x = -r - tx - TANK_GAP
     mats = (material("toilet_ceramic", "ceramic", rgba=(0.95, 0.95, 0.95, 1), texrepeat=(2, 2), specular=0.5)
             + material("toilet_seat_mat", "pink-plaster", rgba=(0.9, 0.8, 0.75, 1), texrepeat=(2, 2))
             + material("toilet_water", "glass", rgba=(0.4, 0.6, 0.85, 1)))
@@ -51,8 +52,8 @@ def toilet_asset(size: ToiletSize = ToiletSize()) -> Asset:
         cylinder("toilet_bowl", r, h / 2, (0, 0, h / 2), "toilet_ceramic"),
         box("toilet_bowl_front", (r * 0.6, r * 0.8, h / 2), (r * 0.45, 0, h / 2), "toilet_ceramic"),
         cylinder("toilet_water_disc", r * 0.7, 0.001, (0.01, 0, h + 0.0005), "toilet_water", collide=False),
-        box("toilet_tank", (tx, ty, tz), (-r - tx - TANK_GAP, 0, tz), "toilet_ceramic"),
-        box("toilet_tank_lid", (tx + 0.005, ty + 0.005, 0.006), (-r - tx - TANK_GAP, 0, 2 * tz + 0.006), "toilet_seat_mat"),
+        box("toilet_tank", (tx, ty, tz), (tank_x, 0, tz), "toilet_ceramic"),
+        box("toilet_tank_lid", (tx + 0.005, ty + 0.005, 0.006), (tank_x, 0, 2 * tz + 0.006), "toilet_seat_mat"),
         seat,
     ])
     return Asset(assets=mats, bodies=[toilet])
