@@ -35,7 +35,8 @@ from echo_model.policy.eval_config import EvalConfig
 from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, MeanActionPilot, PlannerPilot, PolicyPilot, Rollout,
                                        run_chunks, run_keysteps)
 from echo_model.policy.saved import COMMAND, RUN_KIND, load_policy
-from echo_model.policy.success_table import markdown_table, write_csv
+from echo_model.policy.success_table import Row, markdown_table, write_csv
+from echo_model.training.config import RESUMABLE_CHANGES
 from echo_model.training.run_dir import read_record, resolve_datasets
 
 PLANNER_ROW = "scripted planner"
@@ -52,6 +53,7 @@ class PolicyRun:
     model: object
     rgb_size: tuple[int, int]
     datasets: list[EchoDataset]
+    recipe: str  # what the run was trained with but its training seed: runs with the same recipe are replicas
 
     @property
     def training_seeds(self) -> set[int]:
@@ -81,7 +83,29 @@ def open_run(path: Path, device: str, data: list[Path] | None = None) -> PolicyR
     model, step = load_policy(path, device)
     datasets = [EchoDataset(root) for root in resolve_datasets(path, record, data)]
     label = f"{Path(path).name} ({model.config.variant.name}, step {step})"
-    return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets)
+    return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets, recipe_key(record, step))
+
+
+def recipe_key(record: dict, step: int) -> str:
+    """run.json without the training seed and the settings that change no update (workers, threads, logging), and
+    the checkpoint's step: equal for runs that are the same recipe trained from another seed."""
+    kept = {k: v for k, v in record.items() if k not in ("datasets", "prepared")}
+    kept["datasets"] = [d.get("fingerprint") for d in record.get("datasets", [])]
+    kept["train"] = {k: v for k, v in record.get("train", {}).items()
+                     if k not in ("seed", *RESUMABLE_CHANGES)}
+    return json.dumps({**kept, "step": step}, sort_keys=True)
+
+
+def table_rows(runs: list[PolicyRun], pool_seeds: bool) -> list[Row]:
+    """One row per run; with `pool_seeds` one row per recipe, holding its runs in the order given (named after the
+    first, with "x k" for k runs)."""
+    if not pool_seeds:
+        return [Row(r.label, (r.label,)) for r in runs]
+    groups: dict[str, list[str]] = {}
+    for run in runs:
+        groups.setdefault(run.recipe, []).append(run.label)
+    return [Row(labels[0] if len(labels) == 1 else f"{labels[0]} x {len(labels)}", tuple(labels))
+            for labels in groups.values()]
 
 
 def eval_seeds(config: EvalConfig) -> list[int]:
@@ -128,6 +152,8 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
     data: where the runs' datasets are now, when they moved since training (matched by fingerprint).
     rollouts=False runs nothing and writes the tables from the episodes in the log (a row evaluated on some of the
     tasks by an earlier call then shows those only). log: the episode log (default `out` with suffix .jsonl).
+    config.pool_seeds: runs of one recipe that differ only in the training seed make one row of the tables (each
+    run still rolls out and logs its own episodes).
 
     The progress bar counts control frames against the step budgets of the episodes still to run and moves at
     every decision, so its time left is an upper bound that tightens as episodes succeed early."""
@@ -148,7 +174,7 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
     rows = [(r.label, "policy", r) for r in runs]
     if config.baselines:
         rows += [(PLANNER_ROW, "planner", runs[0]), (f"{MEAN_ROW} ({runs[0].path.name})", "mean", runs[0])]
-    labels = [label for label, _, _ in rows]
+    table = table_rows(runs, config.pool_seeds) + [Row(label, (label,)) for label, _, _ in rows[len(runs):]]
     log_path = Path(log) if log is not None else out.with_suffix(".jsonl")
     done = _read_log(log_path, seeds)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -190,8 +216,8 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
         bar.close()
         for env in envs.values():
             env.close()
-    out.write_text(markdown_table(done, labels, config) + "\n")
-    write_csv(done, labels, config, out.with_suffix(".csv"))
+    out.write_text(markdown_table(done, table, config) + "\n")
+    write_csv(done, table, config, out.with_suffix(".csv"))
     total = len(rows) * len(config.tasks) * len(config.evs) * config.episodes
     return EvalSummary(out, len(rows), len(config.tasks) * len(config.evs), total, len(todo),
                        time.perf_counter() - started)

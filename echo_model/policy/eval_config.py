@@ -11,7 +11,7 @@ from echo_data.sim import DEFAULT_MAX_FRAMES
 class EvalConfig:
     """tasks, evs: the columns. episodes per cell, seeded from `seed`. max_frames: step budget when the runs hold
     no demos of a task (otherwise closed_loop.BUDGET_MARGIN x their longest). baselines: add the planner and mean
-    rows."""
+    rows. pool_seeds: one table row per recipe, pooling the runs that differ only in their training seed."""
 
     tasks: tuple[str, ...]
     evs: tuple[float, ...] = field(default=(0.0, -4.0), metadata={
@@ -22,6 +22,9 @@ class EvalConfig:
     max_frames: int = field(default=DEFAULT_MAX_FRAMES, metadata={
         "help": "step budget for tasks the runs have no demos of (otherwise 1.5x their longest demo)"})
     baselines: bool = field(default=True, metadata={"help": "add the scripted-planner and mean-action rows"})
+    pool_seeds: bool = field(default=False, metadata={
+        "help": "one row per recipe: runs trained alike but for --seed pool their episodes, and their SR gets an "
+                "interval over the training runs"})
 
     def __post_init__(self):
         from echo_data.sim.tasks import TASKS

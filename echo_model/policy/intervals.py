@@ -9,6 +9,10 @@ on one seed), with Agresti and Min's adjusted Wald interval for matched proporti
 improved confidence intervals for comparing matched proportions", Stat. Med. 24: 729-740): add 0.5 to each cell of
 the paired 2 x 2 table, then use the Wald interval of the discordant pairs. Pairing removes the seed-to-seed
 variation both rows share, so it is tighter than comparing two unpaired intervals.
+
+Both cover the evaluation seeds only: a second training run of the same recipe can land elsewhere. Where a row has
+several training runs (seeds), `mean_interval` (Student's t over the runs' success rates) and `welch_difference`
+(Welch's t between two rows' runs) cover the spread between training runs as well.
 """
 from __future__ import annotations
 
@@ -47,3 +51,36 @@ def paired_difference(a: Sequence[bool], b: Sequence[bool], z: float = Z95) -> t
     centre = p12 - p21
     half = z * math.sqrt(max(0.0, p12 + p21 - centre * centre) / n_adj)
     return (only_a - only_b) / n, max(-1.0, centre - half), min(1.0, centre + half)
+
+
+def _t95(dof: float) -> float:
+    from scipy.stats import t  # loaded only when a table pools training seeds
+
+    return float(t.ppf(0.975, dof))
+
+
+def mean_interval(values: Sequence[float]) -> tuple[float, float, float]:
+    """(mean, low, high) of `values` (one number per independent training run) with Student's t interval,
+    mean +- t_{0.975, k-1} s / sqrt(k); (nan, nan, nan) for fewer than two values."""
+    k = len(values)
+    if k < 2:
+        return math.nan, math.nan, math.nan
+    mean = sum(values) / k
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (k - 1))
+    half = _t95(k - 1) * sd / math.sqrt(k)
+    return mean, mean - half, mean + half
+
+
+def welch_difference(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+    """(mean(a) - mean(b), low, high): Welch's t interval for two independent samples of runs (unequal variances,
+    Welch-Satterthwaite degrees of freedom); (nan, nan, nan) unless both have two values or more."""
+    if len(a) < 2 or len(b) < 2:
+        return math.nan, math.nan, math.nan
+    ma, mb = sum(a) / len(a), sum(b) / len(b)
+    va = sum((v - ma) ** 2 for v in a) / (len(a) - 1) / len(a)
+    vb = sum((v - mb) ** 2 for v in b) / (len(b) - 1) / len(b)
+    if va + vb == 0:
+        return ma - mb, ma - mb, ma - mb
+    dof = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    half = _t95(dof) * math.sqrt(va + vb)
+    return ma - mb, ma - mb - half, ma - mb + half

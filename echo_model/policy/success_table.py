@@ -7,7 +7,13 @@ variance of the mean of task rates is mean_t p_t (1 - p_t) / (T n), never more t
 rate p. Differences from the first row: every episode of a row is paired with the first row's episode on the same
 seed, and the mean over tasks of (this row - first row) gets Agresti-Min's interval over the pooled pairs.
 
-Outcomes come as `done`: (row, task, ev, episode) -> {"success": bool, ...}, the lines of the evaluation log.
+A row can pool several training runs of one recipe (a `Row` whose `runs` differ only in the training seed): its
+cells pool their episodes, its mean is the mean of the runs' means with Student's t interval over the runs, and its
+difference from a first row that pools runs too is Welch's t interval between the two rows' runs. These intervals
+cover the spread between training runs, which the episode intervals above do not; where only one side pools runs,
+the other is taken as fixed and the interval is Student's t over the differences of each run from it.
+
+Outcomes come as `done`: (run, task, ev, episode) -> {"success": bool, ...}, the lines of the evaluation log.
 """
 from __future__ import annotations
 
@@ -19,7 +25,7 @@ from typing import Protocol
 
 import numpy as np
 
-from echo_model.policy.intervals import paired_difference, wilson_interval
+from echo_model.policy.intervals import mean_interval, paired_difference, welch_difference, wilson_interval
 
 EV_NAMES = {0.0: "N", -4.0: "D"}
 MEAN_TASK = "mean"  # the task column of the mean rows in the CSV
@@ -36,14 +42,30 @@ class Layout(Protocol):
 
 
 @dataclass(frozen=True)
+class Row:
+    """A table row: the runs (their labels in the log) whose episodes it pools; several runs of one recipe that
+    differ only in the training seed, or one run."""
+
+    name: str
+    runs: tuple[str, ...]
+
+
+def as_row(row: Row | str) -> Row:
+    """A run label alone is a row of that one run."""
+    return row if isinstance(row, Row) else Row(row, (row,))
+
+
+@dataclass(frozen=True)
 class Rate:
-    """A success rate (%) with its 95% interval (%); successes and episodes it came from."""
+    """A success rate (%) with its 95% interval (%); successes and episodes it came from; `per_run`: the rate of
+    each of the row's runs where it pools several (empty otherwise)."""
 
     successes: int
     episodes: int
     rate: float
     low: float
     high: float
+    per_run: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -70,41 +92,64 @@ def cell_rate(successes: int, episodes: int) -> Rate:
     return Rate(successes, episodes, rate, 100.0 * low, 100.0 * high)
 
 
-def summarize(done: dict[tuple, dict], rows: list[str], layout: Layout) -> dict[tuple[str, str, float], Rate]:
-    """(row, task, ev) -> Rate of every cell, and (row, MEAN_TASK, ev) -> the mean over tasks with the pooled
-    interval (see the module doc); the mean is nan where a task of that EV has no episode of the row."""
+def _task_mean(done: dict[tuple, dict], run: str, tasks: tuple[str, ...], ev: float, episodes: int) -> float:
+    """One run's mean over `tasks` of its cell rates (%); nan where a task has no episode of the run."""
+    rates = [cell_rate(sum(won), len(won)).rate
+             for won in (list(outcomes(done, run, task, ev, episodes).values()) for task in tasks)]
+    return math.nan if any(math.isnan(r) for r in rates) else float(np.mean(rates))
+
+
+def summarize(done: dict[tuple, dict], rows: list[Row | str], layout: Layout) -> dict[tuple[str, str, float], Rate]:
+    """(row, task, ev) -> Rate of every cell (pooled over the row's runs), and (row, MEAN_TASK, ev) -> the mean over
+    tasks with its interval (see the module doc); the mean is nan where a task of that EV has no episode of a run."""
     table = {}
-    for row in rows:
+    for row in map(as_row, rows):
         for ev in layout.evs:
             ev = float(ev)
             pooled = [0, 0]
             for task in layout.tasks:
-                won = list(outcomes(done, row, task, ev, layout.episodes).values())
-                table[(row, task, ev)] = cell_rate(sum(won), len(won))
+                won = [w for run in row.runs for w in outcomes(done, run, task, ev, layout.episodes).values()]
+                table[(row.name, task, ev)] = cell_rate(sum(won), len(won))
                 pooled[0] += sum(won)
                 pooled[1] += len(won)
-            rates = [table[(row, t, ev)].rate for t in layout.tasks]
-            if any(math.isnan(r) for r in rates):
-                table[(row, MEAN_TASK, ev)] = Rate(*pooled, math.nan, math.nan, math.nan)
+            per_run = tuple(_task_mean(done, run, layout.tasks, ev, layout.episodes) for run in row.runs)
+            if any(math.isnan(r) for r in per_run):
+                table[(row.name, MEAN_TASK, ev)] = Rate(*pooled, math.nan, math.nan, math.nan)
+            elif len(row.runs) > 1:
+                table[(row.name, MEAN_TASK, ev)] = Rate(*pooled, *mean_interval(per_run), per_run=per_run)
             else:
                 pooled_rate = cell_rate(*pooled)
-                table[(row, MEAN_TASK, ev)] = Rate(*pooled, float(np.mean(rates)), pooled_rate.low, pooled_rate.high)
+                table[(row.name, MEAN_TASK, ev)] = Rate(*pooled, per_run[0], pooled_rate.low, pooled_rate.high)
     return table
 
 
-def difference(done: dict[tuple, dict], row: str, reference: str, tasks: tuple[str, ...], ev: float,
+def difference(done: dict[tuple, dict], row: Row | str, reference: Row | str, tasks: tuple[str, ...], ev: float,
                episodes: int) -> Difference:
-    """`row` minus `reference` over the episodes both ran, pooled over those of `tasks` where both ran some."""
-    a, b, common = [], [], []
-    for task in tasks:
-        mine, theirs = outcomes(done, row, task, ev, episodes), outcomes(done, reference, task, ev, episodes)
-        paired = sorted(mine.keys() & theirs.keys())
-        if paired:
-            common.append(task)
-        a += [mine[i] for i in paired]
-        b += [theirs[i] for i in paired]
-    points, low, high = paired_difference(a, b)
-    return Difference(tuple(common), len(a), 100.0 * points, 100.0 * low, 100.0 * high)
+    """`row` minus `reference` over the tasks where every run of both ran episodes (see the module doc for the
+    interval); `pairs`: the paired episodes of two single runs, else the episodes of `row` on those tasks."""
+    row, reference = as_row(row), as_row(reference)
+    common = tuple(t for t in tasks if all(outcomes(done, r, t, ev, episodes) for r in (*row.runs, *reference.runs)))
+    if len(row.runs) == len(reference.runs) == 1:
+        a, b = [], []
+        for task in common:
+            mine, theirs = outcomes(done, row.runs[0], task, ev, episodes), outcomes(done, reference.runs[0], task, ev,
+                                                                                      episodes)
+            paired = sorted(mine.keys() & theirs.keys())
+            a += [mine[i] for i in paired]
+            b += [theirs[i] for i in paired]
+        points, low, high = (100.0 * v for v in paired_difference(a, b))
+        return Difference(tuple(t for t in common), len(a), points, low, high)
+    if not common:
+        return Difference((), 0, math.nan, math.nan, math.nan)
+    mine = [_task_mean(done, r, common, ev, episodes) for r in row.runs]
+    theirs = [_task_mean(done, r, common, ev, episodes) for r in reference.runs]
+    if len(theirs) == 1 or len(mine) == 1:
+        signed = [m - theirs[0] for m in mine] if len(theirs) == 1 else [mine[0] - t for t in theirs]
+        points, low, high = mean_interval(signed)
+    else:
+        points, low, high = welch_difference(mine, theirs)
+    pairs = sum(len(outcomes(done, r, t, ev, episodes)) for r in row.runs for t in common)
+    return Difference(common, pairs, points, low, high)
 
 
 def ev_name(ev: float) -> str:
@@ -122,39 +167,55 @@ def _cell(rate: Rate, episodes: int) -> str:
     return f"{rate.rate:.0f}" if rate.episodes >= episodes else f"{rate.rate:.0f} (n={rate.episodes})"
 
 
-def markdown_table(done: dict[tuple, dict], rows: list[str], layout: Layout) -> str:
+def _mean(m: Rate) -> str:
+    """"37.5 [18.0, 48.6]"; a pooled row's adds its runs' rates: "37.5 [12.0, 63.0] (31, 44, 38)"."""
+    if math.isnan(m.rate):
+        return "–"
+    runs = f" ({', '.join(f'{r:.0f}' for r in m.per_run)})" if m.per_run else ""
+    return f"{m.rate:.1f} {_interval(m.low, m.high)}{runs}"
+
+
+def markdown_table(done: dict[tuple, dict], rows: list[Row | str], layout: Layout) -> str:
     """Rows x (task x EV rates (%), then SR per EV with its 95% interval); below it, every other row's SR minus
-    the first row's with its paired 95% interval. A row evaluated on some tasks only shows "–" in the others and
-    in SR, and its difference is over the tasks both rows ran (named)."""
+    the first row's with its 95% interval. A row evaluated on some tasks only shows "–" in the others and
+    in SR, and its difference is over the tasks both rows ran (named). Rows pooling several runs: see the module
+    doc; the header says which intervals are which."""
+    rows = [as_row(r) for r in rows]
     table = summarize(done, rows, layout)
     evs = [float(e) for e in layout.evs]
+    pooling = [r for r in rows if len(r.runs) > 1]
     head = [f"{t} {ev_name(e)}" for t in layout.tasks for e in evs] + [f"SR {ev_name(e)}" for e in evs]
-    lines = [f"Success rate (%) over {layout.episodes} episodes per cell (seeds from --seed {layout.seed}); "
-             f"N = EV 0, D = EV -4. SR: mean over the tasks, [95% Wilson interval over its pooled episodes].",
-             "", "| row | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    caption = (f"Success rate (%) over {layout.episodes} episodes per cell (seeds from --seed {layout.seed}); "
+               f"N = EV 0, D = EV -4. SR: mean over the tasks, [95% Wilson interval over its pooled episodes].")
+    if pooling:
+        caption += (" A row of k training runs (x k) pools their episodes in its cells; its SR is the mean of the "
+                    "runs' SRs, [95% Student t interval over the runs], (each run's SR).")
+    lines = [caption, "", "| row | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
     for row in rows:
-        values = [_cell(table[(row, t, e)], layout.episodes) for t in layout.tasks for e in evs]
-        means = [table[(row, MEAN_TASK, e)] for e in evs]
-        values += ["–" if math.isnan(m.rate) else f"{m.rate:.1f} {_interval(m.low, m.high)}" for m in means]
-        lines.append(f"| {row} | " + " | ".join(values) + " |")
+        values = [_cell(table[(row.name, t, e)], layout.episodes * len(row.runs)) for t in layout.tasks for e in evs]
+        values += [_mean(table[(row.name, MEAN_TASK, e)]) for e in evs]
+        lines.append(f"| {row.name} | " + " | ".join(values) + " |")
     if len(rows) > 1:
-        lines += ["", f"SR minus the first row's ({rows[0]}), percentage points, [95% interval over the paired "
-                      f"episodes (same seeds), Agresti-Min]:", "",
+        how = ("[95% interval over the paired episodes (same seeds), Agresti-Min; between rows of several training "
+               "runs, Welch's t over the runs; between one such row and a single run, Student's t over the "
+               "differences of its runs]" if pooling else
+               "[95% interval over the paired episodes (same seeds), Agresti-Min]")
+        lines += ["", f"SR minus the first row's ({rows[0].name}), percentage points, {how}:", "",
                   "| row | " + " | ".join(f"SR {ev_name(e)} - first" for e in evs) + " |", "|---" * (len(evs) + 1) + "|"]
         for row in rows[1:]:
             diffs = [difference(done, row, rows[0], layout.tasks, e, layout.episodes) for e in evs]
-            lines.append(f"| {row} | " + " | ".join(_difference(d, layout.tasks) for d in diffs) + " |")
+            lines.append(f"| {row.name} | " + " | ".join(_difference(d, layout.tasks) for d in diffs) + " |")
     return "\n".join(lines)
 
 
 def _difference(d: Difference, tasks: tuple[str, ...]) -> str:
-    if not d.pairs:
+    if not d.pairs or math.isnan(d.points):
         return "–"
     where = "" if d.tasks == tuple(tasks) else f" ({', '.join(d.tasks)})"
     return f"{d.points:+.1f} {_interval(d.low, d.high)}{where}"
 
 
-CSV_COLUMNS = ["row", "task", "ev", "successes", "episodes", "success_rate", "ci95_low", "ci95_high",
+CSV_COLUMNS = ["row", "runs", "task", "ev", "successes", "episodes", "success_rate", "ci95_low", "ci95_high",
                "paired_episodes", "minus_first_row", "minus_first_ci95_low", "minus_first_ci95_high"]
 
 
@@ -162,10 +223,11 @@ def _number(value: float) -> str:
     return "" if math.isnan(value) else f"{value:.1f}"
 
 
-def write_csv(done: dict[tuple, dict], rows: list[str], layout: Layout, path: Path) -> None:
-    """One line per cell and one per row's mean (task `mean`, pooled counts): rate and 95% interval (%, empty
-    without episodes), and the paired difference from the first row (percentage points, over `paired_episodes`;
-    empty on the first row's lines)."""
+def write_csv(done: dict[tuple, dict], rows: list[Row | str], layout: Layout, path: Path) -> None:
+    """One line per cell and one per row's mean (task `mean`, pooled counts): the row's number of training `runs`,
+    rate and 95% interval (%, empty without episodes), and the difference from the first row (percentage points,
+    over `paired_episodes`; empty on the first row's lines). Intervals as in the Markdown table."""
+    rows = [as_row(r) for r in rows]
     table = summarize(done, rows, layout)
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
@@ -173,8 +235,9 @@ def write_csv(done: dict[tuple, dict], rows: list[str], layout: Layout, path: Pa
         for row in rows:
             for ev in (float(e) for e in layout.evs):
                 for task in (*layout.tasks, MEAN_TASK):
-                    r = table[(row, task, ev)]
-                    line = [row, task, ev, r.successes, r.episodes, _number(r.rate), _number(r.low), _number(r.high)]
+                    r = table[(row.name, task, ev)]
+                    line = [row.name, len(row.runs), task, ev, r.successes, r.episodes, _number(r.rate),
+                            _number(r.low), _number(r.high)]
                     if row != rows[0]:
                         d = difference(done, row, rows[0], layout.tasks if task == MEAN_TASK else (task,), ev,
                                        layout.episodes)

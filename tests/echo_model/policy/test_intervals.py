@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from echo_model.policy.intervals import Z95, paired_difference, wilson_interval
+from echo_model.policy.intervals import Z95, mean_interval, paired_difference, welch_difference, wilson_interval
 
 
 def test_wilson_known_values_and_symmetry():
@@ -64,3 +64,26 @@ def test_paired_difference_counts_discordant_pairs_only():
     assert all(math.isnan(v) for v in paired_difference([], []))
     with pytest.raises(ValueError, match="equal lengths"):
         paired_difference([True], [True, False])
+
+
+def test_mean_interval_is_students_t_over_runs():
+    mean, low, high = mean_interval([0.0, 10.0, 20.0])  # sd 10, t(0.975, 2) = 4.302653
+    assert mean == 10.0 and (low, high) == pytest.approx((10 - 4.302653 * 10 / 3 ** 0.5, 10 + 4.302653 * 10 / 3 ** 0.5))
+    assert all(math.isnan(v) for v in mean_interval([50.0]))
+
+
+def test_mean_interval_covers_95_percent_of_normal_samples():
+    rng = np.random.default_rng(0)
+    samples = rng.normal(30.0, 12.0, size=(4000, 3))
+    hits = [low <= 30.0 <= high for _, low, high in map(mean_interval, samples.tolist())]
+    assert 0.94 < np.mean(hits) < 0.96
+
+
+def test_welch_difference_matches_scipy():
+    from scipy.stats import ttest_ind
+
+    a, b = [31.2, 43.8, 37.5], [68.8, 37.5, 50.0, 56.2]
+    ci = ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    diff, low, high = welch_difference(a, b)
+    assert diff == pytest.approx(np.mean(a) - np.mean(b)) and (low, high) == pytest.approx((ci.low, ci.high))
+    assert all(math.isnan(v) for v in welch_difference(a, [1.0]))

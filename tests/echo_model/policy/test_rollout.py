@@ -1,5 +1,7 @@
 """Closed-loop rollouts: the online sensors match `echo-data generate`, pilots, budgets, `echo-eval run`."""
+import csv
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -176,3 +178,23 @@ def test_echo_eval_writes_tables_sheet_and_resumes(policy_run, tmp_path):
     assert bad.exit_code == 2 and "unknown task" in bad.output
     missing = runner.invoke(app, ["run", str(tmp_path / "none"), "--task", "laptop", "--out", str(tmp_path / "z.md")])
     assert missing.exit_code == 1 and missing.output.startswith("error:") and "Traceback" not in missing.output
+
+
+def test_pool_seeds_makes_one_row_of_runs_that_differ_only_in_their_seed(policy_run, tmp_path):
+    data = policy_run.parent / "ds"
+    for name, changes in (("seed1", {"seed": 1, "threads": 2}), ("lr", {"lr": 1e-3})):
+        train = TrainConfig(steps=2, batch_size=2, workers=0, threads=1, warmup_steps=1, holdout=0.0)
+        train_policy([data], tmp_path / name, small_config("no-pretrained-encoder"), replace(train, **changes),
+                     device="cpu", progress=False)
+    runs = [policy_run, tmp_path / "seed1", tmp_path / "lr"]
+    config = EvalConfig(tasks=("laptop",), evs=(0.0,), episodes=2, seed=1000, max_frames=4, baselines=False,
+                        pool_seeds=True)
+    out = tmp_path / "pooled.md"
+    assert evaluate(runs, config, out, progress=False).new == 6  # every run rolls out its own episodes
+    table = out.read_text().split("\n\n")[1].splitlines()[2:]  # the success table's rows, not the differences
+    assert [line.split(" | ")[0] for line in table] == ["| run (no-pretrained-encoder, step 2) x 2",
+                                                        "| lr (no-pretrained-encoder, step 2)"]
+    first = next(csv.DictReader(out.with_suffix(".csv").open()))
+    assert (first["row"], first["runs"], first["episodes"]) == ("run (no-pretrained-encoder, step 2) x 2", "2", "4")
+    apart = evaluate(runs, replace(config, pool_seeds=False), out, progress=False)
+    assert apart.new == 0 and len(out.read_text().split("\n\n")[1].splitlines()[2:]) == 3
