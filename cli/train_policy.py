@@ -15,7 +15,8 @@ from echo_model.training.config import TrainConfig
 def register(app: typer.Typer) -> None:
     @app.command()
     @config_flags(TrainConfig, "policy")
-    @config_flags(PolicyConfig, "policy", "model", names=("variant", "mode", "dense_keysteps"), into="model_overrides")
+    @config_flags(PolicyConfig, "policy", "model", names=("variant", "mode", "dense_keysteps", "event_drop"),
+                  into="model_overrides")
     def policy(
         datasets: list[Path] = typer.Argument(..., help="dataset directories (echo-data generate), one or more tasks"),
         out: Path = typer.Option(..., "--out", help="run directory: checkpoint, metrics.jsonl, held-out report"),
@@ -36,8 +37,8 @@ def register(app: typer.Typer) -> None:
         main_rank = distributed_from_env().rank == 0
         with user_errors():
             try:
-                model = {"variant": None, "mode": None, "dense_keysteps": None, **model_overrides}
-                config = run_config(recipe, model["variant"], model["mode"], encoder, model["dense_keysteps"])
+                model = dict(model_overrides)
+                config = run_config(recipe, model.pop("variant", None), model.pop("mode", None), encoder, **model)
                 train_config = replace(find_recipe("policy", recipe).train, **overrides)
                 result = train_policy(datasets, out, config, train_config, encoder_run=encoder, device=device,
                                       resume=resume, echo=typer.echo if main_rank else None)

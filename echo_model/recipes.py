@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TypeVar
 
 from echo_model.encoder.config import EncoderConfig
@@ -79,10 +79,10 @@ def recipe_names(kind: str) -> list[str]:
 
 
 def policy_config(name: str = DEFAULT_RECIPE, variant: str | None = None, mode: str | None = None,
-                  encoder: EncoderConfig | None = None, dense_keysteps: bool | None = None) -> PolicyConfig:
+                  encoder: EncoderConfig | None = None, **fields) -> PolicyConfig:
     """The policy recipe's model config with a Table I variant and a mode (`configure`); `encoder` (e.g. a
-    pretrained run's) replaces the recipe's encoder config. None keeps the recipe's value."""
-    base = recipe("policy", name).model
+    pretrained run's) replaces the recipe's encoder config; `fields` (dense_keysteps=True, event_drop=0.3, ...)
+    replace the recipe's values. None keeps the recipe's value."""
+    base = replace(recipe("policy", name).model, **{k: v for k, v in fields.items() if v is not None})
     chosen = lookup(VARIANTS, variant, "variant") if variant is not None else base.variant
-    return configure(base, chosen, mode if mode is not None else base.mode, encoder,
-                     dense_keysteps if dense_keysteps is not None else base.dense_keysteps)
+    return configure(base, chosen, mode if mode is not None else base.mode, encoder)

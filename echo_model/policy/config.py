@@ -118,6 +118,11 @@ class PolicyConfig:
     image_grid: int = 8
     language_tokens: int = 64  # UTF-8 bytes of the instruction, padded and masked
     rgb_drop: float = 0.3  # training: probability that a sample's wrist RGB tokens are pad-masked (Sec. V-A)
+    # Ours (the paper drops RGB only): with the image always there beside the events, the event rows learned to
+    # ignore it; a sample whose events are pad-masked can be answered from the image and context alone.
+    event_drop: float = field(default=0.0, metadata={
+        "help": "training: probability that a sample's event tokens (and the context's event summary) are "
+                "pad-masked instead of its RGB (ours; the paper drops RGB only)"})
     chunk_event_intervals: int = 16  # chunk mode: the event window is the last 16 RGB intervals (Sec. V-D)
     # Keystep mode, ours (the paper samples keystep frames only): every frame is a sample whose target is the next
     # keystep, with the events since the last keystep, so a policy sees the in-between states it reaches in closed
@@ -143,6 +148,9 @@ class PolicyConfig:
             raise ValueError(f"horizon must be >= 1, got {self.horizon}")
         if not 0.0 <= self.rgb_drop < 1.0:
             raise ValueError(f"rgb_drop must be in [0, 1), got {self.rgb_drop}")
+        if not 0.0 <= self.event_drop < 1.0 - self.rgb_drop:
+            raise ValueError(f"--event-drop must be in [0, 1 - rgb_drop = {1.0 - self.rgb_drop:g}) so that every "
+                             f"sample keeps its RGB or its events, got {self.event_drop}")
         if self.foresight.target_grid > self.encoder.grid or self.encoder.grid % self.foresight.target_grid:
             raise ValueError(f"foresight grid {self.foresight.target_grid} must divide the encoder grid {self.encoder.grid}")
 
@@ -154,13 +162,13 @@ class PolicyConfig:
 CHUNK_HORIZON = 16
 
 
-def configure(config: PolicyConfig, variant: Variant, mode: str, encoder: EncoderConfig | None = None,
-              dense_keysteps: bool = False) -> PolicyConfig:
+def configure(config: PolicyConfig, variant: Variant, mode: str, encoder: EncoderConfig | None = None) -> PolicyConfig:
     """`config` with a Table I variant and a mode (keystep H = 1, chunk H = 16); `encoder` (e.g. a pretrained run's)
     replaces its encoder config."""
     if mode not in MODES:
         raise ValueError(f"--mode must be one of {', '.join(MODES)}, got {mode!r}")
-    # Without event tokens a masked image leaves the policy blind, so the RGB pad mask is for event variants only.
+    # Without event tokens a masked image leaves the policy blind, so the pad masks are for event variants only.
+    if not variant.events and config.event_drop:
+        raise ValueError(f"--event-drop: variant {variant.name!r} has no event tokens to drop")
     return replace(config, variant=variant, mode=mode, horizon=1 if mode == "keystep" else CHUNK_HORIZON,
-                   encoder=encoder or config.encoder, rgb_drop=config.rgb_drop if variant.events else 0.0,
-                   dense_keysteps=dense_keysteps)
+                   encoder=encoder or config.encoder, rgb_drop=config.rgb_drop if variant.events else 0.0)

@@ -214,9 +214,11 @@ class EchoPolicy(nn.Module):
 
     # --- tokens ----------------------------------------------------------------------------------------------
 
-    def embed_prefix(self, batch: dict[str, torch.Tensor], image_keep: torch.Tensor | None):
+    def embed_prefix(self, batch: dict[str, torch.Tensor], image_keep: torch.Tensor | None,
+                     event_keep: torch.Tensor | None = None):
         """Prefix tokens (B, Tp, W), input mask (B, Tp) bool, segment starts (Tp,) bool.
-        image_keep (B,) bool: False pad-masks that sample's RGB (training)."""
+        image_keep, event_keep (B,) bool: False pad-masks that sample's RGB / its event tokens and zeroes the
+        context's event summary (training; None keeps all)."""
         c, v = self.config, self.config.variant
         image = self.image(batch["rgb"])
         b, device = image.shape[0], image.device
@@ -226,7 +228,11 @@ class EchoPolicy(nn.Module):
         if v.events:
             events = self.encoder(batch["events"])
             tokens.append(self.event_proj(events))
-            masks.append(torch.ones(events.shape[:2], dtype=torch.bool, device=device))
+            if event_keep is None:
+                masks.append(torch.ones(events.shape[:2], dtype=torch.bool, device=device))
+            else:
+                masks.append(event_keep[:, None].expand(-1, events.shape[1]))
+                events = events * event_keep[:, None, None].to(events.dtype)  # the summary below sees none either
         language = batch["language"]
         tokens.append(self.language(language) + self.language_pos[: language.shape[1]])
         masks.append(language != 0)
@@ -281,9 +287,13 @@ class EchoPolicy(nn.Module):
         beta = torch.distributions.Beta(*(torch.tensor(p, device=actions.device) for p in c.tau_beta))
         tau = beta.sample((b,)) * 0.999 + 0.001
         x_tau = tau[:, None, None] * noise + (1 - tau[:, None, None]) * actions
-        image_keep = torch.rand(b, device=actions.device) >= c.rgb_drop if self.training else None
+        image_keep = event_keep = None
+        if self.training:  # one draw per sample: RGB dropped below rgb_drop, events in the next event_drop
+            u = torch.rand(b, device=actions.device)
+            image_keep = u >= c.rgb_drop
+            event_keep = (u < c.rgb_drop) | (u >= c.rgb_drop + c.event_drop) if c.event_drop else None
 
-        prefix, p_mask, p_starts = self.embed_prefix(batch, image_keep)
+        prefix, p_mask, p_starts = self.embed_prefix(batch, image_keep, event_keep)
         suffix, s_mask, s_starts = self.embed_suffix(batch["state"], x_tau, tau)
         mask = make_attn_mask(torch.cat([p_mask, s_mask], dim=1), torch.cat([p_starts, s_starts]))
         xs = [prefix, suffix]

@@ -31,11 +31,12 @@ from echo_model.training.engine import TrainingJob, TrainingResult, train
 
 
 def run_config(recipe: str, variant: str | None, mode: str | None, encoder_run: Path | str | None,
-               dense_keysteps: bool | None = None) -> PolicyConfig:
-    """The policy config of a training run: the recipe's with the variant and mode (None: the recipe's), and the
-    encoder architecture of `encoder_run` when one is given (the rows of Table I then share it, pretrained or not)."""
+               **fields) -> PolicyConfig:
+    """The policy config of a training run: the recipe's with the variant and mode (None: the recipe's), `fields`
+    (dense_keysteps, event_drop; None: the recipe's), and the encoder architecture of `encoder_run` when one is
+    given (the rows of Table I then share it, pretrained or not)."""
     encoder = load_encoder(encoder_run).config if encoder_run is not None else None
-    config = policy_config(recipe, variant, mode, encoder=encoder, dense_keysteps=dense_keysteps)
+    config = policy_config(recipe, variant, mode, encoder=encoder, **fields)
     if config.variant.pretrained_encoder and encoder_run is None:
         raise ValueError(f"--encoder: variant {config.variant.name!r} starts from a pretrained encoder; pass the "
                          f"run directory of echo-train pretrain")

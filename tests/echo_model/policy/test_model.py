@@ -239,3 +239,47 @@ def test_flow_matching_recovers_a_fixed_action():
     assert (noise - target).abs().mean() > 0.7  # where the samples started
     assert error.mean() < 0.05
     assert (error.amax(dim=(1, 2)) < 0.15).float().mean() >= 0.9  # nine samples in ten within 0.15 in every dim
+
+
+def test_event_drop_pad_masks_the_events_and_the_context_summary():
+    torch.manual_seed(0)
+    model = EchoPolicy(small_config("full", event_drop=0.4))
+    batch = random_batch(model.config, b=2)
+    other = {**batch, "events": -batch["events"]}
+    slots = model.config.context.slots
+    n_image, n_events = model.config.image_grid ** 2, model.config.encoder.grid ** 2
+    with torch.no_grad():
+        for keep, events_seen in ((True, True), (False, False)):
+            event_keep = torch.tensor([keep, True])
+            prefix, mask, _ = model.embed_prefix(batch, None, event_keep)
+            flipped, _, _ = model.embed_prefix(other, None, event_keep)
+            context = slice(prefix.shape[1] - model.config.foresight.queries - slots,
+                            prefix.shape[1] - model.config.foresight.queries)
+            expected = model.embed_prefix(batch, None)[1].clone()
+            expected[0, n_image:n_image + n_events] = keep
+            assert torch.equal(mask, expected)
+            assert (not torch.allclose(prefix[0, context], flipped[0, context])) is events_seen
+            assert not torch.allclose(prefix[1, context], flipped[1, context])  # the other sample keeps its events
+
+
+def test_one_draw_drops_the_rgb_or_the_events_never_both():
+    torch.manual_seed(1)
+    model = EchoPolicy(small_config("full", rgb_drop=0.3, event_drop=0.5))
+    batch = random_batch(model.config, b=4000)
+    batch["future_valid"] = torch.ones(4000, dtype=torch.bool)
+    seen = {}
+
+    def capture(batch, image_keep, event_keep=None):
+        seen.update(image=image_keep, events=event_keep)
+        raise StopIteration
+
+    model.embed_prefix = capture
+    with pytest.raises(StopIteration):
+        model.compute_loss(batch)
+    image, events = seen["image"].float(), seen["events"].float()
+    assert ((1 - image) * (1 - events)).sum() == 0
+    assert abs(1 - image.mean().item() - 0.3) < 0.03 and abs(1 - events.mean().item() - 0.5) < 0.03
+    with pytest.raises(ValueError, match="every sample keeps its RGB or its events"):
+        small_config("full", rgb_drop=0.3, event_drop=0.7)
+    with pytest.raises(ValueError, match="no event tokens to drop"):
+        policy_config("tiny", "rgb", event_drop=0.2)
