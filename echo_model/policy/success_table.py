@@ -9,8 +9,8 @@ seed, and the mean over tasks of (this row - first row) gets Agresti-Min's inter
 
 A row can pool several training runs of one recipe (a `Row` whose `runs` differ only in the training seed): its
 cells pool their episodes, its mean is the mean of the runs' means with Student's t interval over the runs, and its
-difference from a first row that pools runs too is Welch's t interval between the two rows' runs. These intervals
-cover the spread between training runs, which the episode intervals above do not; where only one side pools runs,
+difference from a first row that pools runs too is Welch's t interval between the two rows' runs (both clipped to
+what a rate can be: [0, 100] and [-100, 100]). These intervals cover the spread between training runs, which the episode intervals above do not; where only one side pools runs,
 the other is taken as fixed and the interval is Student's t over the differences of each run from it.
 
 Outcomes come as `done`: (run, task, ev, episode) -> {"success": bool, ...}, the lines of the evaluation log.
@@ -116,7 +116,9 @@ def summarize(done: dict[tuple, dict], rows: list[Row | str], layout: Layout) ->
             if any(math.isnan(r) for r in per_run):
                 table[(row.name, MEAN_TASK, ev)] = Rate(*pooled, math.nan, math.nan, math.nan)
             elif len(row.runs) > 1:
-                table[(row.name, MEAN_TASK, ev)] = Rate(*pooled, *mean_interval(per_run), per_run=per_run)
+                mean, low, high = mean_interval(per_run)
+                table[(row.name, MEAN_TASK, ev)] = Rate(*pooled, mean, max(0.0, low), min(100.0, high),
+                                                        per_run=per_run)
             else:
                 pooled_rate = cell_rate(*pooled)
                 table[(row.name, MEAN_TASK, ev)] = Rate(*pooled, per_run[0], pooled_rate.low, pooled_rate.high)
@@ -149,7 +151,7 @@ def difference(done: dict[tuple, dict], row: Row | str, reference: Row | str, ta
     else:
         points, low, high = welch_difference(mine, theirs)
     pairs = sum(len(outcomes(done, r, t, ev, episodes)) for r in row.runs for t in common)
-    return Difference(common, pairs, points, low, high)
+    return Difference(common, pairs, points, max(-100.0, low), min(100.0, high))
 
 
 def ev_name(ev: float) -> str:

@@ -74,21 +74,22 @@ def test_a_pooled_row_has_pooled_cells_and_an_interval_over_its_runs():
     assert (cell.successes, cell.episodes) == (5, 12)
     mean = table[("r x 3", MEAN_TASK, -4.0)]
     assert mean.per_run == (50.0, 75.0, 0.0)
-    assert (mean.rate, mean.low, mean.high) == pytest.approx(mean_interval([50.0, 75.0, 0.0]))
+    m, low, high = mean_interval([50.0, 75.0, 0.0])
+    assert low < 0 and high > 100  # clipped to what a rate can be
+    assert (mean.rate, mean.low, mean.high) == pytest.approx((m, 0.0, 100.0))
     assert mean.rate == pytest.approx(125 / 3)
     lines = markdown_table(_pool_done(), [R, S], POOL_CONFIG).splitlines()
-    m, low, high = mean_interval([50.0, 75.0, 0.0])
-    assert lines[4] == f"| r x 3 | 42 | {m:.1f} [{low:.1f}, {high:.1f}] (50, 75, 0) |"
+    assert lines[4] == f"| r x 3 | 42 | {m:.1f} [0.0, 100.0] (50, 75, 0) |"
     assert "Student t interval over the runs" in lines[0]
 
 
 def test_differences_between_pooled_rows_are_welch_and_against_one_run_students_t():
     between = difference(_pool_done(), S, R, ("laptop",), -4.0, 4)
-    assert (between.points, between.low, between.high) == pytest.approx(welch_difference([100.0, 75.0],
-                                                                                         [50.0, 75.0, 0.0]))
+    points, low, high = welch_difference([100.0, 75.0], [50.0, 75.0, 0.0])
+    assert (between.points, between.low, between.high) == pytest.approx((points, max(low, -100), min(high, 100)))
     against_one = difference(_pool_done(), R, "x", ("laptop",), -4.0, 4)  # x (75 %) taken as fixed
-    assert (against_one.points, against_one.low, against_one.high) == pytest.approx(
-        mean_interval([50.0 - 75.0, 75.0 - 75.0, 0.0 - 75.0]))
+    points, low, high = mean_interval([50.0 - 75.0, 75.0 - 75.0, 0.0 - 75.0])
+    assert (against_one.points, against_one.low, against_one.high) == pytest.approx((points, max(low, -100), high))
     one_against = difference(_pool_done(), "x", R, ("laptop",), -4.0, 4)
     assert one_against.points == pytest.approx(-against_one.points)
     assert (against_one.pairs, between.pairs) == (12, 8)
