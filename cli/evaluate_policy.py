@@ -12,9 +12,11 @@ from echo_model.policy.eval_config import EvalConfig
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    @dataclass_flags(EvalConfig, ("evs", "episodes", "seed", "max_frames", "baselines", "pool_seeds"), into="settings")
+    @dataclass_flags(EvalConfig, ("evs", "episodes", "seed", "max_frames", "baselines", "pool_seeds"),
+                     into="settings")
     def run(
-        runs: list[Path] = typer.Argument(..., help="run directories of echo-train policy (one table row each, or per recipe with --pool-seeds)"),
+        runs: list[Path] = typer.Argument(..., help="run directories of echo-train policy (one table row each, or "
+                                                    "one per recipe with --pool-seeds)"),
         task: list[str] = typer.Option(..., "--task", help="task to evaluate; repeat for several (--task laptop "
                                                            "--task fridge)"),
         out: Path = typer.Option(Path("results.md"), "--out", help="Markdown table; .csv, .jsonl (per episode, "

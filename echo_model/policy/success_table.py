@@ -10,8 +10,9 @@ seed, and the mean over tasks of (this row - first row) gets Agresti-Min's inter
 A row can pool several training runs of one recipe (a `Row` whose `runs` differ only in the training seed): its
 cells pool their episodes, its mean is the mean of the runs' means with Student's t interval over the runs, and its
 difference from a first row that pools runs too is Welch's t interval between the two rows' runs (both clipped to
-what a rate can be: [0, 100] and [-100, 100]). These intervals cover the spread between training runs, which the episode intervals above do not; where only one side pools runs,
-the other is taken as fixed and the interval is Student's t over the differences of each run from it.
+what a rate can be: [0, 100] and [-100, 100]). These intervals cover the spread between training runs, which the
+episode intervals above do not; where only one side pools runs, the other is taken as fixed and the interval is
+Student's t over the differences of each run from it.
 
 Outcomes come as `done`: (run, task, ev, episode) -> {"success": bool, ...}, the lines of the evaluation log.
 """
@@ -140,7 +141,7 @@ def difference(done: dict[tuple, dict], row: Row | str, reference: Row | str, ta
             a += [mine[i] for i in paired]
             b += [theirs[i] for i in paired]
         points, low, high = (100.0 * v for v in paired_difference(a, b))
-        return Difference(tuple(t for t in common), len(a), points, low, high)
+        return Difference(common, len(a), points, low, high)
     if not common:
         return Difference((), 0, math.nan, math.nan, math.nan)
     mine = [_task_mean(done, r, common, ev, episodes) for r in row.runs]

@@ -65,7 +65,8 @@ R, S = Row("r x 3", ("r0", "r1", "r2")), Row("s x 2", ("s0", "s1"))
 
 
 def _pool_done():
-    return {(run, "laptop", -4.0, i): {"success": bool(w)} for run, wins in POOL_WINS.items() for i, w in enumerate(wins)}
+    return {(run, "laptop", -4.0, i): {"success": bool(w)}
+            for run, wins in POOL_WINS.items() for i, w in enumerate(wins)}
 
 
 def test_a_pooled_row_has_pooled_cells_and_an_interval_over_its_runs():
