@@ -36,8 +36,7 @@ from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, MeanActionPilot, Pla
                                        run_chunks, run_keysteps)
 from echo_model.policy.saved import COMMAND, RUN_KIND, load_policy
 from echo_model.policy.success_table import Row, markdown_table, write_csv
-from echo_model.training.config import RESUMABLE_CHANGES
-from echo_model.training.run_dir import read_record, resolve_datasets
+from echo_model.training.run_dir import read_record, resolve_datasets, run_identity
 
 PLANNER_ROW = "scripted planner"
 MEAN_ROW = "mean action"
@@ -53,7 +52,7 @@ class PolicyRun:
     model: object
     rgb_size: tuple[int, int]
     datasets: list[EchoDataset]
-    recipe: str  # what the run was trained with but its training seed: runs with the same recipe are replicas
+    recipe: str  # its run identity without the training seed, and its step: equal for replicas of a recipe
 
     @property
     def training_seeds(self) -> set[int]:
@@ -83,17 +82,8 @@ def open_run(path: Path, device: str, data: list[Path] | None = None) -> PolicyR
     model, step = load_policy(path, device)
     datasets = [EchoDataset(root) for root in resolve_datasets(path, record, data)]
     label = f"{Path(path).name} ({model.config.variant.name}, step {step})"
-    return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets, recipe_key(record, step))
-
-
-def recipe_key(record: dict, step: int) -> str:
-    """run.json without the training seed and the settings that change no update (workers, threads, logging), and
-    the checkpoint's step: equal for runs that are the same recipe trained from another seed."""
-    kept = {k: v for k, v in record.items() if k not in ("datasets", "prepared")}
-    kept["datasets"] = [d.get("fingerprint") for d in record.get("datasets", [])]
-    kept["train"] = {k: v for k, v in record.get("train", {}).items()
-                     if k not in ("seed", *RESUMABLE_CHANGES)}
-    return json.dumps({**kept, "step": step}, sort_keys=True)
+    recipe = json.dumps({**run_identity(record, ignore=("seed",)), "step": step}, sort_keys=True)
+    return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets, recipe)
 
 
 def table_rows(runs: list[PolicyRun], pool_seeds: bool) -> list[Row]:

@@ -76,15 +76,20 @@ def read_record(run: Path | str, kind: str, command: str) -> dict:
     return record
 
 
+def run_identity(record: dict, ignore: tuple[str, ...] = ()) -> dict:
+    """What makes two run.json records the same training: the datasets' fingerprints (not their paths), kind,
+    episodes, model and data configs, and the train settings but those a resume may change and the `ignore`d ones
+    (("seed",): the same recipe trained from another seed)."""
+    return {"datasets": [d.get("fingerprint") for d in record.get("datasets", [])],
+            **{k: record.get(k) for k in ("kind", "train_episodes", "heldout_episodes", "model", "data")},
+            "train": {k: v for k, v in record.get("train", {}).items() if k not in (*RESUMABLE_CHANGES, *ignore)}}
+
+
 def _check_resumable(path: Path, old: dict, new: dict) -> None:
     """DatasetError naming what differs when a run is resumed with other settings or other data."""
-    def fingerprints(record):
-        return [d.get("fingerprint") for d in record.get("datasets", [])]
-
-    changed = ["datasets"] if fingerprints(old) != fingerprints(new) else []
-    changed += [k for k in ("kind", "train_episodes", "heldout_episodes", "model", "data") if old.get(k) != new[k]]
-    changed += [f"train.{k}" for k, v in new["train"].items()
-                if k not in RESUMABLE_CHANGES and old.get("train", {}).get(k) != v]
+    old, new = run_identity(old), run_identity(new)
+    changed = [k for k in new if k != "train" and old[k] != new[k]]
+    changed += [f"train.{k}" for k, v in new["train"].items() if old["train"].get(k) != v]
     if changed:
         raise DatasetError(path, f"the run was made with other settings ({', '.join(changed)} differ)",
                            "resume with the original flags and datasets, or pass another --out for a new run")
