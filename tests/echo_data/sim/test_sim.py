@@ -1,6 +1,7 @@
 """The six robosuite tasks: reset, step, render, scripted success, keystep structure, seeds and determinism."""
 import gc
 import hashlib
+import os
 import subprocess
 import sys
 import textwrap
@@ -148,6 +149,28 @@ def test_same_seed_gives_identical_bytes_across_processes():
     assert child.returncode == 0, err[-2000:]
     assert out.split() == [here[0], str(here[1])]
     assert here[1] > 0  # the wrist event camera fired
+
+
+_IMPORT_CHILD = textwrap.dedent("""
+    import os, subprocess, sys
+    started, start = [], subprocess.Popen.__init__
+    def record(self, args, *rest, **kw):
+        started.append(args)
+        start(self, args, *rest, **kw)
+    subprocess.Popen.__init__ = record
+    os.environ.pop("PYGLFW_LIBRARY", None)
+    import echo_data.sim.env
+    print(sum(args[0] == sys.executable for args in started))
+""")
+
+
+def test_importing_the_simulator_starts_no_python_process():
+    """glfw (robosuite -> mujoco.viewer) would start a version probe per library that prints a traceback when the
+    worker importing it is stopped; with headless rendering the simulator names glfw's library instead."""
+    out = subprocess.run([sys.executable, "-c", _IMPORT_CHILD], capture_output=True, text=True, timeout=120,
+                         env={k: v for k, v in os.environ.items() if k != "MUJOCO_GL"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["0"]
 
 
 def test_fast_rendering_matches_stock_rendering():
