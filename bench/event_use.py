@@ -1,8 +1,9 @@
 """How much a trained policy leans on its events, measured offline on datasets it never trained on.
 
 For each run: the next-target error of sampled actions against the demonstrations (position mm, rotation deg,
-gripper sign accuracy) with the events as recorded, zeroed, or taken from another sample of the batch (shuffled),
-and with the RGB kept or pad-masked (the mask training's RGB drop uses); and, with everything as recorded, the share
+gripper sign accuracy) with the events as recorded, zeroed, taken from another sample of the batch (shuffled), or
+pad-masked (the mask training's event drop uses: no event tokens, no event summary in the context), and with the RGB
+kept or pad-masked (the mask training's RGB drop uses); and, with everything as recorded, the share
 of attention the last action token gives each prefix segment (image, event, language, context, foresight) per layer,
 averaged over heads, flow steps and samples. Same samples and the same flow noise in every mode.
 
@@ -26,7 +27,8 @@ from echo_model.policy.saved import load_policy
 from echo_model.training.loop import StreamBatches, batch_to_device
 
 BATCH = 32
-MODES = (("recorded", "kept"), ("zero", "kept"), ("shuffled", "kept"), ("recorded", "masked"), ("zero", "masked"))
+MODES = (("recorded", "kept"), ("zero", "kept"), ("shuffled", "kept"), ("masked", "kept"), ("recorded", "masked"),
+         ("zero", "masked"))
 
 
 class AttentionRecorder:
@@ -68,9 +70,11 @@ def measure(model, samples, batches: int, events: str, rgb: str, recorder: Atten
             batch["events"] = torch.zeros_like(batch["events"])
         elif "events" in batch and events == "shuffled":
             batch["events"] = batch["events"][torch.randperm(len(batch["events"]), generator=perm_gen)]
-        keep = torch.zeros(len(batch["actions"]), dtype=torch.bool) if rgb == "masked" else None
+        none = torch.zeros(len(batch["actions"]), dtype=torch.bool)
         noise = torch.randn(batch["actions"].shape, generator=noise_gen)
-        errors.append(action_errors(model.sample_actions(batch, noise=noise, image_keep=keep), batch["actions"]))
+        actions = model.sample_actions(batch, noise=noise, image_keep=none if rgb == "masked" else None,
+                                       event_keep=none if events == "masked" else None)
+        errors.append(action_errors(actions, batch["actions"]))
     result = {k: float(np.mean(np.concatenate([e[k] for e in errors]))) for k in errors[0]}
     result["position_mm"] = 1000 * result.pop("position_m")
     if recorder:

@@ -323,13 +323,14 @@ class EchoPolicy(nn.Module):
 
     @torch.no_grad()
     def sample_actions(self, batch: dict[str, torch.Tensor], noise: torch.Tensor | None = None,
-                       num_steps: int | None = None, image_keep: torch.Tensor | None = None) -> torch.Tensor:
+                       num_steps: int | None = None, image_keep: torch.Tensor | None = None,
+                       event_keep: torch.Tensor | None = None) -> torch.Tensor:
         """(B, H, 10) actions in physical units: Euler integration of the learned velocity from tau = 1 (noise) to
         tau = 0 in `num_steps` (config.flow_steps) steps. The prefix runs once; each step runs the expert only,
-        attending to the cached prefix keys and values. image_keep (B,) bool: False pad-masks that sample's RGB, as
-        training's RGB drop does (None keeps every image)."""
+        attending to the cached prefix keys and values. image_keep, event_keep (B,) bool: False pad-masks that
+        sample's RGB / its events, as training's RGB and event drops do (None keeps them all)."""
         c = self.config
-        prefix, p_mask, p_starts = self.embed_prefix(batch, image_keep)
+        prefix, p_mask, p_starts = self.embed_prefix(batch, image_keep, event_keep)
         b, tp = prefix.shape[:2]
         xs, cache = [prefix, None], []
         prefix_mask = make_attn_mask(p_mask, p_starts)

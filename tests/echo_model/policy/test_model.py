@@ -134,6 +134,22 @@ def test_pad_masked_images_do_not_change_actions():
                                model.sample_actions(batch, noise=noise), rtol=0, atol=0)
 
 
+def test_pad_masked_events_do_not_change_actions():
+    """event_keep False: neither the event tokens nor the context's event summary reach the actions."""
+    torch.manual_seed(3)
+    config = small_config("full")
+    model = EchoPolicy(config).eval()
+    batch, noise = random_batch(config), torch.randn(3, 1, ACTION_DIM)
+    masked = torch.tensor([False, True, False])
+    ref = model.sample_actions(batch, noise=noise, event_keep=masked)
+    other = dict(batch, events=torch.randn_like(batch["events"]) * 5)
+    out = model.sample_actions(other, noise=noise, event_keep=masked)
+    torch.testing.assert_close(out[[0, 2]], ref[[0, 2]], rtol=0, atol=1e-6)
+    assert not torch.allclose(out[1], ref[1])
+    torch.testing.assert_close(model.sample_actions(batch, noise=noise, event_keep=torch.ones(3, dtype=torch.bool)),
+                               model.sample_actions(batch, noise=noise), rtol=0, atol=0)
+
+
 def test_state_does_not_reach_the_prefix():
     """Segments are block-causal: the prefix (and so the foresight readout) never sees the expert's tokens."""
     torch.manual_seed(2)
