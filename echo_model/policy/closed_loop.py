@@ -10,7 +10,8 @@ seeds are held out from training by choosing another `--seed` than the datasets'
 refused. The sensors are set up from the run's training datasets (event preset, camera, sampler) with the
 evaluated EV. Every finished episode is appended to the log (`<out>.jsonl` unless another is named) at once; a rerun
 skips what is there, and the tables (`<out>` Markdown, `<out>.csv`) and the contact sheet (`<out>.png`) are written
-from it. Tables of other rows or tasks (the ablations beside Table I, say) can be drawn from the same log.
+from it. An episode that MuJoCo stopped with a fatal error is a failure; its log line keeps the message
+("physics_error") and the summary counts them. Tables of other rows or tasks (the ablations beside Table I, say) can be drawn from the same log.
 """
 from __future__ import annotations
 
@@ -129,10 +130,13 @@ class EvalSummary:
     episodes: int
     new: int
     seconds: float
+    physics_errors: int = 0  # of the new episodes
 
     def __str__(self) -> str:
-        return (f"evaluated {self.rows} rows x {self.cells} task/EV cells, {self.episodes} episodes ({self.new} new) "
-                f"in {self.seconds:.0f} s -> {self.out}, {self.out.with_suffix('.csv')}")
+        errors = (f"; {self.physics_errors} ended by a MuJoCo error (failures, \"physics_error\" in the log)"
+                  if self.physics_errors else "")
+        return (f"evaluated {self.rows} rows x {self.cells} task/EV cells, {self.episodes} episodes ({self.new} new"
+                f"{errors}) in {self.seconds:.0f} s -> {self.out}, {self.out.with_suffix('.csv')}")
 
 
 def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str = "cpu",
@@ -176,6 +180,7 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
     bar = tqdm(total=sum(budgets), desc="echo-eval", unit="frame", disable=not progress or not todo)
     sheet_key = (rows[0][0], config.tasks[0], float(config.evs[0]), 0)
     envs: dict[tuple[str, int], WristEnv] = {}
+    physics_errors = 0
     try:
         with open(log_path, "a") as log:
             for n, ((label, kind, run, task, ev, i), budget) in enumerate(zip(todo, budgets)):
@@ -195,6 +200,11 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
                 rollout = _rollout(run, kind, env, task, ev, seeds[i], budget, on_decision)
                 line = {"row": label, "task": task, "ev": ev, "episode": i, "seed": rollout.seed,
                         "success": rollout.success, "frames": rollout.frames, "queries": rollout.queries}
+                if rollout.physics_error:
+                    line["physics_error"] = rollout.physics_error
+                    physics_errors += 1
+                    bar.write(f"{label} | {task} EV {ev:g} | episode {i}: MuJoCo stopped it at frame {rollout.frames} "
+                              f"({rollout.physics_error}); counted as a failure")
                 log.write(json.dumps(line) + "\n")
                 log.flush()
                 done[(label, task, ev, i)] = line
@@ -210,7 +220,7 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
     write_csv(done, table, config, out.with_suffix(".csv"))
     total = len(rows) * len(config.tasks) * len(config.evs) * config.episodes
     return EvalSummary(out, len(rows), len(config.tasks) * len(config.evs), total, len(todo),
-                       time.perf_counter() - started)
+                       time.perf_counter() - started, physics_errors)
 
 
 def _read_log(path: Path, seeds: list[int]) -> dict[tuple, dict]:

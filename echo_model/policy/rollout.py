@@ -16,9 +16,11 @@ sanity row) and `MeanActionPilot` (the training set's mean action every time: th
 """
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 import torch
 
@@ -53,13 +55,23 @@ class Moment:
 @dataclass
 class Rollout:
     """One closed-loop episode: success, control steps run, decisions taken, and for the contact sheet the RGB
-    frame and window events at every decision."""
+    frame and window events at every decision. physics_error: the MuJoCo error that ended it ("" if none)."""
 
     seed: int
     success: bool
     frames: int
     queries: int
     moments: list[Moment] = field(default_factory=list)
+    physics_error: str = ""
+
+
+@contextlib.contextmanager
+def _ends_on_physics_error(rollout: Rollout):
+    """A MuJoCo fatal error inside ends the rollout as a failure with its message (see the module doc)."""
+    try:
+        yield
+    except mujoco.FatalError as exc:
+        rollout.success, rollout.physics_error = False, " ".join(str(exc).split())
 
 
 class OnlineEpisode:
@@ -187,24 +199,25 @@ def run_keysteps(env: WristEnv, pilot, setup: SensorSetup, seed: int, max_querie
     start = env.eef_world
     rollout = Rollout(seed=int(seed), success=False, frames=0, queries=0)
     previous, t_keystep = None, 0
-    while True:
-        moment = episode.moment(t_keystep)
-        rollout.moments.append(moment)
-        rollout.success = bool(env.task.success(env))
-        if rollout.success or rollout.queries >= max_queries or episode.frame + 1 >= max_frames:
-            break
-        waypoint = pilot.next_waypoint(moment, env, previous)
-        rollout.queries += 1
-        if waypoint is None:
-            break
-        follower = WaypointFollower(*((previous.pos, previous.rot) if previous is not None else start), [waypoint],
-                                    dt=FRAME_US / 1e6)
-        while not follower.done and episode.frame + 1 < max_frames:
-            episode.step(env.pose_action(*follower.reference()))
-            follower.update(*env.eef_world)
-        previous, t_keystep = waypoint, moment.window_us[1]
-        if on_decision is not None:
-            on_decision(episode.frame, rollout.queries)
+    with _ends_on_physics_error(rollout):
+        while True:
+            moment = episode.moment(t_keystep)
+            rollout.moments.append(moment)
+            rollout.success = bool(env.task.success(env))
+            if rollout.success or rollout.queries >= max_queries or episode.frame + 1 >= max_frames:
+                break
+            waypoint = pilot.next_waypoint(moment, env, previous)
+            rollout.queries += 1
+            if waypoint is None:
+                break
+            follower = WaypointFollower(*((previous.pos, previous.rot) if previous is not None else start),
+                                        [waypoint], dt=FRAME_US / 1e6)
+            while not follower.done and episode.frame + 1 < max_frames:
+                episode.step(env.pose_action(*follower.reference()))
+                follower.update(*env.eef_world)
+            previous, t_keystep = waypoint, moment.window_us[1]
+            if on_decision is not None:
+                on_decision(episode.frame, rollout.queries)
     rollout.frames = episode.frame
     return rollout
 
@@ -218,19 +231,21 @@ def run_chunks(env: WristEnv, pilot, setup: SensorSetup, seed: int, window_inter
     pilot.begin(env, seed)
     rollout = Rollout(seed=int(seed), success=False, frames=0, queries=0)
     base_pos, base_rot = env.base_pose
-    while True:
-        moment = episode.moment(max(episode.frame - window_intervals, 0) * FRAME_US)
-        rollout.moments.append(moment)
-        rollout.success = bool(env.task.success(env))
-        if rollout.success or episode.frame + 1 >= max_frames:
-            break
-        rollout.queries += 1
-        for action in pilot.actions(moment):
-            if episode.frame + 1 >= max_frames:
+    with _ends_on_physics_error(rollout):
+        while True:
+            moment = episode.moment(max(episode.frame - window_intervals, 0) * FRAME_US)
+            rollout.moments.append(moment)
+            rollout.success = bool(env.task.success(env))
+            if rollout.success or episode.frame + 1 >= max_frames:
                 break
-            target = action_target(action, moment.proprio["eef_pos"])
-            episode.step(env.pose_action(base_pos + base_rot @ target.pos, base_rot @ target.rot, target.gripper))
-        if on_decision is not None:
-            on_decision(episode.frame, rollout.queries)
+            rollout.queries += 1
+            for action in pilot.actions(moment):
+                if episode.frame + 1 >= max_frames:
+                    break
+                target = action_target(action, moment.proprio["eef_pos"])
+                episode.step(env.pose_action(base_pos + base_rot @ target.pos, base_rot @ target.rot,
+                                             target.gripper))
+            if on_decision is not None:
+                on_decision(episode.frame, rollout.queries)
     rollout.frames = episode.frame
     return rollout

@@ -3,6 +3,7 @@ import csv
 import json
 from dataclasses import replace
 
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -13,7 +14,7 @@ from echo_data.events import voxelize
 from echo_data.sim.demo import demo_seed
 from echo_data.sensors.wrist import SensorSetup, WristSensors
 from echo_data.sim.demo import run_demo
-from echo_data.sim.env import FRAME_US, SUBSTEP_US, WristEnv
+from echo_data.sim.env import FRAME_US, SUBSTEP_US, SUBSTEPS, WristEnv
 from echo_data.sim.planner import Waypoint
 from echo_data.sim.tasks import make_task
 from echo_data.store import DatasetError, DatasetWriter, EventArrays
@@ -111,6 +112,38 @@ def test_policy_pilot_keystep_and_chunk_loops(env):
     assert [m.window_us for m in chunk_pilot.seen] == [(0, 0), (0, 4 * FRAME_US), (4 * FRAME_US, 8 * FRAME_US)]
 
 
+NINE_CONTACTS = ("mj_narrowphase: collision function returned 9 contacts for geom pair (88, 90), expected at most 8 "
+                 "from mj_maxContact")  # what MuJoCo 3.9 raised in a laptop rollout whose lid shut onto the base
+
+
+def fail_physics_at(monkeypatch, env, call: int) -> None:
+    """MuJoCo's fatal error from inside the `call`-th mj_step1 of `env` (after it ran: the data is mid-step)."""
+    step1, calls = env.sim.step1, [0]
+
+    def failing():
+        step1()
+        calls[0] += 1
+        if calls[0] == call:
+            raise mujoco.FatalError(NINE_CONTACTS)
+
+    monkeypatch.setattr(env.sim, "step1", failing)
+
+
+def test_a_mujoco_error_ends_the_episode_as_a_failure_and_the_next_episode_is_unaffected(env, monkeypatch):
+    setup = SensorSetup.from_preset(-4.0, "default")
+    clean = run_keysteps(env, PlannerPilot(), setup, SEED, max_queries=100, max_frames=36)
+    fail_physics_at(monkeypatch, env, (10 + 20) * SUBSTEPS + 3)  # reset's 10 settle steps, 20 of the episode
+    broken = run_keysteps(env, PlannerPilot(), setup, SEED, max_queries=100, max_frames=36)
+    assert not broken.success and broken.physics_error == NINE_CONTACTS
+    assert broken.frames == 20 and [m.frame for m in broken.moments] == [m.frame for m in clean.moments
+                                                                         if m.frame <= 20]
+    monkeypatch.undo()
+    again = run_keysteps(env, PlannerPilot(), setup, SEED, max_queries=100, max_frames=36)
+    assert again.physics_error == "" and again.frames == clean.frames == 35
+    assert all(np.array_equal(a.rgb, b.rgb) and np.array_equal(a.events.t, b.events.t)
+               for a, b in zip(again.moments, clean.moments, strict=True))
+
+
 def test_actions_become_world_waypoints(env):
     env.reset_episode(SEED)
     proprio = env.proprio()
@@ -178,6 +211,25 @@ def test_echo_eval_writes_tables_sheet_and_resumes(policy_run, tmp_path):
     assert bad.exit_code == 2 and "unknown task" in bad.output
     missing = runner.invoke(app, ["run", str(tmp_path / "none"), "--task", "laptop", "--out", str(tmp_path / "z.md")])
     assert missing.exit_code == 1 and missing.output.startswith("error:") and "Traceback" not in missing.output
+
+
+def test_echo_eval_logs_an_episode_mujoco_stopped_and_counts_it(policy_run, tmp_path, monkeypatch):
+    step = WristEnv.control_step
+
+    def failing(self, action, on_substep=None):
+        if self.timestep == 11:  # the episode's second control step, after reset's 10 settle steps
+            raise mujoco.FatalError(NINE_CONTACTS)
+        step(self, action, on_substep)
+
+    monkeypatch.setattr(WristEnv, "control_step", failing)
+    out = tmp_path / "results.md"
+    config = EvalConfig(tasks=("laptop",), evs=(0.0,), episodes=2, seed=1000, max_frames=4, baselines=False)
+    summary = evaluate([policy_run], config, out, progress=False)
+    lines = [json.loads(ln) for ln in out.with_suffix(".jsonl").read_text().splitlines()]
+    assert [(ln["success"], ln["frames"], ln["physics_error"]) for ln in lines] == [(False, 1, NINE_CONTACTS)] * 2
+    assert summary.physics_errors == 2 and '2 ended by a MuJoCo error (failures, "physics_error" in the log)' in str(
+        summary)
+    assert "| run (no-pretrained-encoder, step 2) | 0 | 0.0 [0.0, 65.8] |" in out.read_text()
 
 
 def test_pool_seeds_makes_one_row_of_runs_that_differ_only_in_their_seed(policy_run, tmp_path):
