@@ -238,6 +238,9 @@ def test_pool_seeds_makes_one_row_of_runs_that_differ_only_in_their_seed(policy_
         train = TrainConfig(steps=2, batch_size=2, workers=0, threads=1, warmup_steps=1, holdout=0.0)
         train_policy([data], tmp_path / name, small_config("no-pretrained-encoder"), replace(train, **changes),
                      device="cpu", progress=False)
+    older = json.loads((tmp_path / "seed1" / "run.json").read_text())  # as written before event_drop existed
+    del older["model"]["event_drop"]
+    (tmp_path / "seed1" / "run.json").write_text(json.dumps(older))
     runs = [policy_run, tmp_path / "seed1", tmp_path / "lr"]
     config = EvalConfig(tasks=("laptop",), evs=(0.0,), episodes=2, seed=1000, max_frames=4, baselines=False,
                         pool_seeds=True)
