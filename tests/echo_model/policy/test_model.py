@@ -119,34 +119,21 @@ def test_padded_tokens_do_not_change_actions():
     assert not torch.allclose(model.sample_actions(changed, noise=noise), ref)
 
 
-def test_pad_masked_images_do_not_change_actions():
+@pytest.mark.parametrize("variant, keep, key, change", [
+    ("rgb+event", "image_keep", "rgb", lambda rgb: 255 - rgb),
+    ("full", "event_keep", "events", lambda events: torch.randn_like(events) * 5),  # tokens and context summary
+])
+def test_pad_masked_inputs_do_not_change_actions(variant, keep, key, change):
     torch.manual_seed(2)
-    config = small_config("rgb+event")
+    config = small_config(variant)
     model = EchoPolicy(config).eval()
     batch, noise = random_batch(config), torch.randn(3, 1, ACTION_DIM)
     masked = torch.tensor([False, True, False])
-    ref = model.sample_actions(batch, noise=noise, image_keep=masked)
-    other = dict(batch, rgb=255 - batch["rgb"])
-    out = model.sample_actions(other, noise=noise, image_keep=masked)
-    torch.testing.assert_close(out[[0, 2]], ref[[0, 2]], rtol=0, atol=1e-6)  # masked samples ignore their image
+    ref = model.sample_actions(batch, noise=noise, **{keep: masked})
+    out = model.sample_actions(dict(batch, **{key: change(batch[key])}), noise=noise, **{keep: masked})
+    torch.testing.assert_close(out[[0, 2]], ref[[0, 2]], rtol=0, atol=1e-6)  # masked samples ignore the input
     assert not torch.allclose(out[1], ref[1])  # the kept one does not
-    torch.testing.assert_close(model.sample_actions(batch, noise=noise, image_keep=torch.ones(3, dtype=torch.bool)),
-                               model.sample_actions(batch, noise=noise), rtol=0, atol=0)
-
-
-def test_pad_masked_events_do_not_change_actions():
-    """event_keep False: neither the event tokens nor the context's event summary reach the actions."""
-    torch.manual_seed(3)
-    config = small_config("full")
-    model = EchoPolicy(config).eval()
-    batch, noise = random_batch(config), torch.randn(3, 1, ACTION_DIM)
-    masked = torch.tensor([False, True, False])
-    ref = model.sample_actions(batch, noise=noise, event_keep=masked)
-    other = dict(batch, events=torch.randn_like(batch["events"]) * 5)
-    out = model.sample_actions(other, noise=noise, event_keep=masked)
-    torch.testing.assert_close(out[[0, 2]], ref[[0, 2]], rtol=0, atol=1e-6)
-    assert not torch.allclose(out[1], ref[1])
-    torch.testing.assert_close(model.sample_actions(batch, noise=noise, event_keep=torch.ones(3, dtype=torch.bool)),
+    torch.testing.assert_close(model.sample_actions(batch, noise=noise, **{keep: torch.ones(3, dtype=torch.bool)}),
                                model.sample_actions(batch, noise=noise), rtol=0, atol=0)
 
 
