@@ -78,7 +78,7 @@ def run_steps(model: torch.nn.Module, optimizer: torch.optim.Optimizer, samples,
                         num_workers=train_config.workers, pin_memory=torch_device.type == "cuda")
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if torch_device.type == "cuda" else contextlib.nullcontext()
     bar = tqdm(total=train_config.steps, initial=start, desc=desc, unit="step", disable=not (progress and info.main))
-    metrics = MetricsLog(out, start) if info.main else None
+    metrics = MetricsLog(out) if info.main else None
     clip_params = list(clip_params)
     step, loss_value, first_loss, tick = start, math.nan, None, time.perf_counter()
     try:

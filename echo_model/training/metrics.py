@@ -44,18 +44,30 @@ def read_metrics(run: Path | str) -> list[dict]:
 
 class MetricsLog:
     """Appends metric lines to RUN/metrics.jsonl and the same scalars to TensorBoard (tag "<name>", x = step).
-    `start`: the step a resumed run continues from (TensorBoard's points after it are purged)."""
 
-    def __init__(self, run: Path, start: int):
+    metrics.jsonl is the record; the TensorBoard event file is rebuilt from it when the log opens, so a resumed run
+    (metrics.jsonl trimmed to its checkpoint's step by the caller) has one event file in step order. (TensorBoard
+    reads a folder's event files in name order, and names hold the time in seconds, the pid and a per-process
+    counter as text: a second file could sort first, and purging the old file's later steps would then go wrong.)"""
+
+    def __init__(self, run: Path):
         from torch.utils.tensorboard import SummaryWriter  # pulls in tensorboard: only when a run logs
 
-        self._file = open(Path(run) / METRICS, "a")
-        self._board = SummaryWriter(log_dir=str(run), purge_step=start + 1 if start else None, flush_secs=30)
+        run = Path(run)
+        for old in run.glob("events.out.tfevents.*"):
+            old.unlink()
+        self._board = SummaryWriter(log_dir=str(run), flush_secs=30)
+        for values in read_metrics(run):
+            self._add_scalars(values)
+        self._file = open(run / METRICS, "a")
 
     def write(self, values: dict) -> None:
         """values: {"step": int, name: float, ...}; written and flushed at once (a kill loses no finished line)."""
         self._file.write(json.dumps(values) + "\n")
         self._file.flush()
+        self._add_scalars(values)
+
+    def _add_scalars(self, values: dict) -> None:
         for name, value in values.items():
             if name != "step":
                 self._board.add_scalar(name, value, values["step"])

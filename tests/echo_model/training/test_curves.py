@@ -19,14 +19,16 @@ def scalars(run, tag):
 
 
 def test_event_files_hold_what_metrics_jsonl_holds_and_resume_purges(tmp_path):
-    log = MetricsLog(tmp_path, start=0)
+    log = MetricsLog(tmp_path)
     for step in range(1, 6):
         log.write({"step": step, "loss": 1.0 / step, "lr": 1e-3})
     log.close()
     assert [r["step"] for r in read_metrics(tmp_path)] == [1, 2, 3, 4, 5]
     assert [s for s, _ in scalars(tmp_path, "loss")] == [1, 2, 3, 4, 5]
+    (first,) = tmp_path.glob("events.out.tfevents.*")
+    first.rename(tmp_path / "events.out.tfevents.9999999999.host.99999.9")  # one that sorts after any new file
     trim_metrics(tmp_path / "metrics.jsonl", 3)  # a resume from the checkpoint at step 3
-    log = MetricsLog(tmp_path, start=3)
+    log = MetricsLog(tmp_path)
     for step in (4, 5):
         log.write({"step": step, "loss": 10.0 + step, "lr": 1e-3})
     log.close()
