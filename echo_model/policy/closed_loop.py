@@ -32,12 +32,12 @@ from echo_data.sim.env import WristEnv
 from echo_data.sim.tasks import make_task
 from echo_data.store import DatasetError
 from echo_data.viz import decision_sheet, write_png
-from echo_model.config_dicts import to_dict
 from echo_model.policy.eval_config import EvalConfig
 from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, MeanActionPilot, PlannerPilot, PolicyPilot, Rollout,
                                        run_chunks, run_keysteps)
 from echo_model.policy.saved import COMMAND, RUN_KIND, load_policy
 from echo_model.policy.success_table import Row, markdown_table, write_csv
+from echo_model.training.config import TrainConfig
 from echo_model.training.run_dir import read_record, resolve_datasets, run_identity
 
 PLANNER_ROW = "scripted planner"
@@ -84,9 +84,8 @@ def open_run(path: Path, device: str, data: list[Path] | None = None) -> PolicyR
     model, step = load_policy(path, device)
     datasets = [EchoDataset(root) for root in resolve_datasets(path, record, data)]
     label = f"{Path(path).name} ({model.config.variant.name}, step {step})"
-    # the model config as loaded, not as recorded: a field added since a run was made reads as its default in both
-    identity = {**run_identity(record, ignore=("seed",)), "model": to_dict(model.config), "step": step}
-    recipe = json.dumps(identity, sort_keys=True)
+    identity = run_identity(record, ignore=("seed",), configs={"model": type(model.config), "train": TrainConfig})
+    recipe = json.dumps({**identity, "step": step}, sort_keys=True)
     return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets, recipe)
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from echo_data.api import EchoDataset
 from echo_data.store.errors import DatasetError
+from echo_model.config_dicts import from_dict, to_dict
 from echo_model.training.config import RESUMABLE_CHANGES
 
 RUN_JSON = "run.json"
@@ -76,18 +77,30 @@ def read_record(run: Path | str, kind: str, command: str) -> dict:
     return record
 
 
-def run_identity(record: dict, ignore: tuple[str, ...] = ()) -> dict:
+def run_identity(record: dict, ignore: tuple[str, ...] = (), configs: dict[str, type] | None = None) -> dict:
     """What makes two run.json records the same training: the datasets' fingerprints (not their paths), kind,
     episodes, model and data configs, and the train settings but those a resume may change and the `ignore`d ones
-    (("seed",): the same recipe trained from another seed)."""
+    (("seed",): the same recipe trained from another seed). configs: the dataclass of a section ("model": the
+    model's config class, "train": TrainConfig); the section is read through it, so a field added since the run was
+    made counts as its default."""
+    record = {**record, **{k: _with_defaults(cls, record[k]) for k, cls in (configs or {}).items() if k in record}}
     return {"datasets": [d.get("fingerprint") for d in record.get("datasets", [])],
             **{k: record.get(k) for k in ("kind", "train_episodes", "heldout_episodes", "model", "data")},
             "train": {k: v for k, v in record.get("train", {}).items() if k not in (*RESUMABLE_CHANGES, *ignore)}}
 
 
-def _check_resumable(path: Path, old: dict, new: dict) -> None:
+def _with_defaults(cls: type, section: dict) -> dict:
+    """`section` as `cls` reads it (missing fields at their defaults), as JSON gives it back; unchanged if `cls`
+    cannot read it (a field since removed): then it differs from any new record, as it should."""
+    try:
+        return json.loads(json.dumps(to_dict(from_dict(cls, section))))
+    except TypeError:
+        return section
+
+
+def _check_resumable(path: Path, old: dict, new: dict, configs: dict[str, type]) -> None:
     """DatasetError naming what differs when a run is resumed with other settings or other data."""
-    old, new = run_identity(old), run_identity(new)
+    old, new = run_identity(old, configs=configs), run_identity(new, configs=configs)
     changed = [k for k in new if k != "train" and old[k] != new[k]]
     changed += [f"train.{k}" for k, v in new["train"].items() if old["train"].get(k) != v]
     if changed:
@@ -95,16 +108,17 @@ def _check_resumable(path: Path, old: dict, new: dict) -> None:
                            "resume with the original flags and datasets, or pass another --out for a new run")
 
 
-def prepare_run(out: Path, record: dict, resume: bool) -> None:
+def prepare_run(out: Path, record: dict, resume: bool, configs: dict[str, type]) -> None:
     """Create the run directory and write `record` as its run.json; a directory holding a run is continued only with
-    `resume`, and only if `record` matches it. Raises DatasetError naming the directory."""
+    `resume`, and only if `record` matches it (its sections read through `configs`, see run_identity). Raises
+    DatasetError naming the directory."""
     run_json = out / RUN_JSON
     if out.exists() and not out.is_dir():
         raise DatasetError(out, "is a file, not a run directory", "pass a directory to --out")
     if run_json.is_file():
         if not resume:
             raise DatasetError(out, "already holds a run", "pass --resume to continue it, or choose another --out")
-        _check_resumable(run_json, json.loads(run_json.read_text()), record)
+        _check_resumable(run_json, json.loads(run_json.read_text()), record, configs)
     elif out.exists() and any(out.iterdir()):
         raise DatasetError(out, f"is not empty and has no {RUN_JSON}, so it is not a run directory",
                            "choose another --out")

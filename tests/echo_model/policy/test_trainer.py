@@ -69,6 +69,9 @@ def test_resume_ends_where_an_uninterrupted_run_does(small_root, tmp_path):
     whole = train_policy([small_root], tmp_path / "whole", config, TRAIN, device="cpu", progress=False)
     first = TrainConfig(**{**to_dict(TRAIN), "steps": 3})
     train_policy([small_root], tmp_path / "split", config, first, device="cpu", progress=False)
+    older = json.loads((tmp_path / "split" / "run.json").read_text())  # as written before event_drop existed
+    del older["model"]["event_drop"]
+    (tmp_path / "split" / "run.json").write_text(json.dumps(older))
     with pytest.raises(DatasetError, match="already holds a run"):
         train_policy([small_root], tmp_path / "split", config, TRAIN, device="cpu", progress=False)
     resumed = train_policy([small_root], tmp_path / "split", config, TRAIN, device="cpu", resume=True, progress=False)
