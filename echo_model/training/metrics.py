@@ -1,8 +1,8 @@
 """Training curves of a run: RUN/metrics.jsonl (one JSON line per logged step) and TensorBoard event files in the
 run directory itself, so `tensorboard --logdir runs` shows every run under runs/.
 
-A resumed run first drops the lines past its checkpoint (they are recomputed) and tells TensorBoard to purge its
-points past that step, so neither record holds a step twice.
+A resumed run first drops the lines past its checkpoint (they are recomputed); its TensorBoard event file is then
+written anew from the lines kept, so neither record holds a step twice.
 """
 from __future__ import annotations
 
