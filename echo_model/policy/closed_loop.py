@@ -11,7 +11,8 @@ refused. The sensors are set up from the run's training datasets (event preset, 
 evaluated EV. Every finished episode is appended to the log (`<out>.jsonl` unless another is named) at once; a rerun
 skips what is there, and the tables (`<out>` Markdown, `<out>.csv`) and the contact sheet (`<out>.png`) are written
 from it. An episode that MuJoCo stopped with a fatal error is a failure; its log line keeps the message
-("physics_error") and the summary counts them. Tables of other rows or tasks (the ablations beside Table I, say) can be drawn from the same log.
+("physics_error") and the summary counts them. Tables of other rows or tasks (the ablations beside Table I, say)
+can be drawn from the same log.
 """
 from __future__ import annotations
 
@@ -37,7 +38,6 @@ from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, MeanActionPilot, Pla
                                        run_chunks, run_keysteps)
 from echo_model.policy.saved import COMMAND, RUN_KIND, load_policy
 from echo_model.policy.success_table import Row, markdown_table, write_csv
-from echo_model.training.config import TrainConfig
 from echo_model.training.run_dir import read_record, resolve_datasets, run_identity
 
 PLANNER_ROW = "scripted planner"
@@ -84,7 +84,7 @@ def open_run(path: Path, device: str, data: list[Path] | None = None) -> PolicyR
     model, step = load_policy(path, device)
     datasets = [EchoDataset(root) for root in resolve_datasets(path, record, data)]
     label = f"{Path(path).name} ({model.config.variant.name}, step {step})"
-    identity = run_identity(record, ignore=("seed",), configs={"model": type(model.config), "train": TrainConfig})
+    identity = run_identity(record, type(model.config), ignore=("seed",))
     recipe = json.dumps({**identity, "step": step}, sort_keys=True)
     return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets, recipe)
 

@@ -117,7 +117,7 @@ def train(roots: list[Path | str], out: Path | str, train_config: TrainConfig, m
                 job.export(step)
 
         if info.main:
-            prepare_run(out, record, resume, {"model": type(job.config), "train": TrainConfig})
+            prepare_run(out, record, resume, type(job.config))
         barrier(info)
         start = load_checkpoint(out, job.model, optimizer) if resume and (out / CHECKPOINT).is_file() else 0
         if info.main and resume:

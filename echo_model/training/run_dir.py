@@ -18,7 +18,7 @@ from pathlib import Path
 from echo_data.api import EchoDataset
 from echo_data.store.errors import DatasetError
 from echo_model.config_dicts import from_dict, to_dict
-from echo_model.training.config import RESUMABLE_CHANGES
+from echo_model.training.config import RESUMABLE_CHANGES, TrainConfig
 
 RUN_JSON = "run.json"
 HELDOUT = "heldout.json"
@@ -77,16 +77,17 @@ def read_record(run: Path | str, kind: str, command: str) -> dict:
     return record
 
 
-def run_identity(record: dict, ignore: tuple[str, ...] = (), configs: dict[str, type] | None = None) -> dict:
+def run_identity(record: dict, model_config: type | None = None, ignore: tuple[str, ...] = ()) -> dict:
     """What makes two run.json records the same training: the datasets' fingerprints (not their paths), kind,
     episodes, model and data configs, and the train settings but those a resume may change and the `ignore`d ones
-    (("seed",): the same recipe trained from another seed). configs: the dataclass of a section ("model": the
-    model's config class, "train": TrainConfig); the section is read through it, so a field added since the run was
+    (("seed",): the same recipe trained from another seed). The train section, and the model section when its
+    dataclass `model_config` is given, are read through their config classes, so a field added since the run was
     made counts as its default."""
-    record = {**record, **{k: _with_defaults(cls, record[k]) for k, cls in (configs or {}).items() if k in record}}
+    model = _with_defaults(model_config, record.get("model")) if model_config is not None else record.get("model")
+    train = _with_defaults(TrainConfig, record.get("train", {}))
     return {"datasets": [d.get("fingerprint") for d in record.get("datasets", [])],
-            **{k: record.get(k) for k in ("kind", "train_episodes", "heldout_episodes", "model", "data")},
-            "train": {k: v for k, v in record.get("train", {}).items() if k not in (*RESUMABLE_CHANGES, *ignore)}}
+            **{k: record.get(k) for k in ("kind", "train_episodes", "heldout_episodes", "data")}, "model": model,
+            "train": {k: v for k, v in train.items() if k not in (*RESUMABLE_CHANGES, *ignore)}}
 
 
 def _with_defaults(cls: type, section: dict) -> dict:
@@ -98,9 +99,9 @@ def _with_defaults(cls: type, section: dict) -> dict:
         return section
 
 
-def _check_resumable(path: Path, old: dict, new: dict, configs: dict[str, type]) -> None:
+def _check_resumable(path: Path, old: dict, new: dict, model_config: type) -> None:
     """DatasetError naming what differs when a run is resumed with other settings or other data."""
-    old, new = run_identity(old, configs=configs), run_identity(new, configs=configs)
+    old, new = run_identity(old, model_config), run_identity(new, model_config)
     changed = [k for k in new if k != "train" and old[k] != new[k]]
     changed += [f"train.{k}" for k, v in new["train"].items() if old["train"].get(k) != v]
     if changed:
@@ -108,17 +109,17 @@ def _check_resumable(path: Path, old: dict, new: dict, configs: dict[str, type])
                            "resume with the original flags and datasets, or pass another --out for a new run")
 
 
-def prepare_run(out: Path, record: dict, resume: bool, configs: dict[str, type]) -> None:
+def prepare_run(out: Path, record: dict, resume: bool, model_config: type) -> None:
     """Create the run directory and write `record` as its run.json; a directory holding a run is continued only with
-    `resume`, and only if `record` matches it (its sections read through `configs`, see run_identity). Raises
-    DatasetError naming the directory."""
+    `resume`, and only if `record` matches it (run_identity, with `model_config` the model's config class).
+    Raises DatasetError naming the directory."""
     run_json = out / RUN_JSON
     if out.exists() and not out.is_dir():
         raise DatasetError(out, "is a file, not a run directory", "pass a directory to --out")
     if run_json.is_file():
         if not resume:
             raise DatasetError(out, "already holds a run", "pass --resume to continue it, or choose another --out")
-        _check_resumable(run_json, json.loads(run_json.read_text()), record, configs)
+        _check_resumable(run_json, json.loads(run_json.read_text()), record, model_config)
     elif out.exists() and any(out.iterdir()):
         raise DatasetError(out, f"is not empty and has no {RUN_JSON}, so it is not a run directory",
                            "choose another --out")
