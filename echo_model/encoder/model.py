@@ -124,5 +124,14 @@ def _init_linear(module: nn.Module) -> None:
         nn.init.zeros_(module.bias)
 
 
+def adamw_groups(module: nn.Module, weight_decay: float, tables: list[nn.Parameter]) -> list[dict]:
+    """AdamW parameter groups over `module`'s trainable parameters, each in registration order: weight matrices
+    decay; biases, norm gains (ndim < 2) and the learned position `tables` do not (decay pulls a position to 0)."""
+    kept = {id(p) for p in tables}
+    params = [p for p in module.parameters() if p.requires_grad]
+    return [{"params": [p for p in params if p.ndim >= 2 and id(p) not in kept], "weight_decay": weight_decay},
+            {"params": [p for p in params if p.ndim < 2 or id(p) in kept], "weight_decay": 0.0}]
+
+
 def count_parameters(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())

@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from echo_model.encoder.model import MLP, EventEncoder
+from echo_model.encoder.model import MLP, EventEncoder, adamw_groups
 from echo_model.policy.config import ACTION_DIM, STATE_DIM, PolicyConfig
 from echo_model.policy.context import ContextBlock
 from echo_model.policy.foresight import ForesightQueries, ForesightReadout, foresight_loss, pool_targets
@@ -211,6 +211,16 @@ class EchoPolicy(nn.Module):
         for key, value in stats.items():
             value = torch.as_tensor(value, dtype=torch.float32)
             getattr(self, key).copy_(value.clamp(min=STD_FLOOR) if key.endswith("_std") else value)
+
+    def optimizer_groups(self, weight_decay: float) -> list[dict]:
+        """AdamW groups of the trainable parameters (adamw_groups): the position tables of the image, event,
+        language and action tokens and of the foresight queries are not decayed."""
+        tables = [self.image.pos, self.language_pos, self.action_pos]
+        if self.config.variant.events:
+            tables.append(self.encoder.pos)
+        if self.config.variant.foresight != "none":
+            tables.append(self.foresight_queries.pos)
+        return adamw_groups(self, weight_decay, tables)
 
     # --- tokens ----------------------------------------------------------------------------------------------
 

@@ -77,11 +77,10 @@ def train_policy(roots: list[Path | str], out: Path | str, config: PolicyConfig,
         if config.variant.events:
             model.encoder.check_input((1, 6, *samples.event_size))
         model = model.to(torch_device)
-        params = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
         uses_encoder = encoder_run is not None and config.variant.pretrained_encoder
 
         def describe(start: int) -> str:
-            trainable = sum(p.numel() for _, p in params)
+            trainable = sum(p.numel() for p in model.parameters() if p.requires_grad)
             return (f"policy '{config.variant.name}' ({config.mode}, H={config.horizon}): {trainable / 1e6:.2f}M "
                     f"trainable parameters of {count_parameters(model) / 1e6:.2f}M; {len(samples)} samples from "
                     f"{train_sel.count()} episodes, {held_sel.count()} held out; event volumes "
@@ -102,7 +101,7 @@ def train_policy(roots: list[Path | str], out: Path | str, config: PolicyConfig,
         data = {"encoder_run": os.path.relpath(encoder_run.resolve(), Path(out).resolve()) if uses_encoder else None,
                 "rgb_size": list(samples.rgb_size), "event_size": list(samples.event_size)}
         return TrainingJob(kind=RUN_KIND, label=f"trained policy '{config.variant.name}'", unit="samples",
-                           model=model, config=config, params=params, samples=samples, data=data,
+                           model=model, config=config, samples=samples, data=data,
                            prepared=samples.prepared(), forward=lambda ddp, batch, step: ddp(batch, step),
                            describe=describe, evaluate=evaluate, headline=headline, before_step=reseed_flow_noise)
 

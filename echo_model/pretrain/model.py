@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from echo_model.encoder.model import Block, EventEncoder
+from echo_model.encoder.model import Block, EventEncoder, adamw_groups
 from echo_model.pretrain.config import HeadsConfig, PretrainConfig
 
 # Added to the batch variance before the square root: keeps d std / d var finite for collapsed channels.
@@ -197,6 +197,11 @@ class EchoPretrainModel(nn.Module):
         if config.variant == "warp+synthesis":
             self.synthesis = SynthesisBranch(d, c, t, config.heads)
             self.gate = Gate(c, config.heads)
+
+    def optimizer_groups(self, weight_decay: float) -> list[dict]:
+        """AdamW groups (adamw_groups): the encoder's and the synthesis branch's position tables are not decayed."""
+        tables = [self.encoder.pos] + ([self.synthesis.pos] if self.config.variant == "warp+synthesis" else [])
+        return adamw_groups(self, weight_decay, tables)
 
     def predict(self, tokens: torch.Tensor, u_from: torch.Tensor) -> Prediction:
         """u_hat of the other frame from event tokens (B, N, D) and the current teacher features (B, T, C)."""

@@ -64,8 +64,7 @@ def pretrain(roots: list[Path | str], out: Path | str, model_config: PretrainCon
                     f"MDC accuracy {report['mdc_accuracy_active']:.3f}")
 
         return TrainingJob(kind=RUN_KIND, label="pretrained", unit="keystep pairs", model=model, config=model_config,
-                           params=list(model.named_parameters()), samples=samples,
-                           data=to_dict(data_config), prepared=samples.prepared(),
+                           samples=samples, data=to_dict(data_config), prepared=samples.prepared(),
                            forward=lambda ddp, batch, step: ddp(batch), describe=describe, evaluate=evaluate,
                            headline=headline, export=lambda step: save_encoder(Path(out), step, model.encoder))
 

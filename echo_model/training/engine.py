@@ -39,8 +39,9 @@ from echo_model.training.run_dir import dataset_refs, prepare_run, write_heldout
 class TrainingJob:
     """What a trainer trains. kind: "echo-pretrain" / "echo-policy" (run.json and checkpoints); label: progress bar
     and summary ("pretrained", "trained policy 'full'"); unit: what the samples are ("keystep pairs");
-    params: the trainable (name, parameter) pairs; data: the run.json "data" record (sample settings); prepared:
-    per dataset, which prepared arrays (stored voxels, teacher features) the samples read;
+    model: trained through its `optimizer_groups` (the parameters with requires_grad); data: the run.json "data"
+    record (sample settings); prepared: per dataset, which prepared arrays (stored voxels, teacher features) the
+    samples read;
     forward(ddp, batch, step) -> (loss, terms); before_step(step) before each forward; export(step) writes extra
     files after each checkpoint; evaluate() -> the held-out report; headline(report) -> its summary clause;
     describe(start) -> the line printed before training."""
@@ -50,7 +51,6 @@ class TrainingJob:
     unit: str
     model: torch.nn.Module
     config: object
-    params: list[tuple[str, torch.nn.Parameter]]
     samples: torch.utils.data.Dataset
     data: dict
     prepared: list[dict]
@@ -99,7 +99,7 @@ def train(roots: list[Path | str], out: Path | str, train_config: TrainConfig, m
             torch.set_num_threads(cpu_threads(train_config, info))
         train_sel, held_sel = split_episodes(roots, train_config.holdout)
         job = make_job(train_sel, held_sel, torch_device, info)
-        optimizer = adamw(job.params, train_config)
+        optimizer = adamw(job.model, train_config)
         record = json.loads(json.dumps({  # tuples as lists, as read back from run.json
             "kind": job.kind,
             "datasets": dataset_refs(roots, out),
@@ -127,7 +127,7 @@ def train(roots: list[Path | str], out: Path | str, train_config: TrainConfig, m
                  f"{torch_device} x{info.world_size}")
 
         step, first_loss, loss_value = run_steps(
-            job.model, optimizer, job.samples, (p for _, p in job.params), train_config, info, torch_device, start,
+            job.model, optimizer, job.samples, (p for p in job.model.parameters() if p.requires_grad), train_config, info, torch_device, start,
             out, desc=job.label, progress=progress, started=started, forward=job.forward, save=save,
             before_step=job.before_step)
 

@@ -43,13 +43,10 @@ def learning_rate(step: int, config: TrainConfig) -> float:
     return config.lr * min(1.0, (step + 1) / max(1, config.warmup_steps))
 
 
-def adamw(named_params: list[tuple[str, torch.nn.Parameter]], config: TrainConfig) -> torch.optim.AdamW:
-    """AdamW over (name, parameter) pairs; biases, norms (ndim < 2) and learned positions (names ending in "pos") get
-    no weight decay."""
-    decay = [p for n, p in named_params if p.ndim >= 2 and not n.endswith("pos")]
-    no_decay = [p for n, p in named_params if p.ndim < 2 or n.endswith("pos")]
-    return torch.optim.AdamW([{"params": decay, "weight_decay": config.weight_decay},
-                              {"params": no_decay, "weight_decay": 0.0}], lr=config.lr)
+def adamw(model: torch.nn.Module, config: TrainConfig) -> torch.optim.AdamW:
+    """AdamW at `config.lr` over the groups the model gives (`model.optimizer_groups(weight_decay)`: the model
+    decides which of its parameters decay)."""
+    return torch.optim.AdamW(model.optimizer_groups(config.weight_decay), lr=config.lr)
 
 
 def batch_to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
