@@ -41,10 +41,9 @@ class TrainingJob:
     and summary ("pretrained", "trained policy 'full'"); unit: what the samples are ("keystep pairs");
     model: trained through its `optimizer_groups` (the parameters with requires_grad); data: the run.json "data"
     record (sample settings); prepared: per dataset, which prepared arrays (stored voxels, teacher features) the
-    samples read;
-    forward(ddp, batch, step) -> (loss, terms); before_step(step) before each forward; export(step) writes extra
-    files after each checkpoint; evaluate() -> the held-out report; headline(report) -> its summary clause;
-    describe(start) -> the line printed before training."""
+    samples read; forward(ddp, batch, step) -> (loss, terms); before_step(step) before each forward; export(step)
+    writes extra files after each checkpoint; evaluate() -> the held-out report; headline(report) -> its summary
+    clause; describe(start) -> the line printed before training."""
 
     kind: str
     label: str
@@ -127,9 +126,9 @@ def train(roots: list[Path | str], out: Path | str, train_config: TrainConfig, m
                  f"{torch_device} x{info.world_size}")
 
         step, first_loss, loss_value = run_steps(
-            job.model, optimizer, job.samples, (p for p in job.model.parameters() if p.requires_grad), train_config, info, torch_device, start,
-            out, desc=job.label, progress=progress, started=started, forward=job.forward, save=save,
-            before_step=job.before_step)
+            job.model, optimizer, job.samples, [p for p in job.model.parameters() if p.requires_grad], train_config,
+            info, torch_device, start, out, desc=job.label, progress=progress, started=started, forward=job.forward,
+            save=save, before_step=job.before_step)
 
         report = None
         if info.main:

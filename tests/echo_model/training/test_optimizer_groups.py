@@ -21,7 +21,8 @@ def tiny_models():
             {"foresight_queries.pos"} if variant.foresight != "none" else set())
         yield f"policy {name}", EchoPolicy(policy_config("tiny", name)), tables
     for variant, tables in (("warp+synthesis", {"encoder.pos", "synthesis.pos"}), ("warp", {"encoder.pos"})):
-        yield f"pretrain {variant}", EchoPretrainModel(replace(recipe("pretrain", "tiny").model, variant=variant)), tables
+        model = EchoPretrainModel(replace(recipe("pretrain", "tiny").model, variant=variant))
+        yield f"pretrain {variant}", model, tables
 
 
 @pytest.mark.parametrize("model, tables", [m[1:] for m in tiny_models()], ids=[m[0] for m in tiny_models()])
