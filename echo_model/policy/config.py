@@ -123,6 +123,10 @@ class PolicyConfig:
     event_drop: float = field(default=0.0, metadata={
         "help": "training: probability that a sample's event tokens (and the context's event summary) are "
                 "pad-masked instead of its RGB (ours; the paper drops RGB only)"})
+    # Ours (the paper trains the encoder with the policy): a diagnostic of what the policy's training does to it.
+    freeze_encoder: bool = field(default=False, metadata={
+        "help": "keep the event encoder at its pretrained weights while the policy trains (ours; the paper trains "
+                "it jointly)"})
     chunk_event_intervals: int = 16  # chunk mode: the event window is the last 16 RGB intervals (Sec. V-D)
     # Keystep mode, ours (the paper samples keystep frames only): every frame is a sample whose target is the next
     # keystep, with the events since the last keystep, so a policy sees the in-between states it reaches in closed
@@ -170,5 +174,7 @@ def configure(config: PolicyConfig, variant: Variant, mode: str, encoder: Encode
     # Without event tokens a masked image leaves the policy blind, so the pad masks are for event variants only.
     if not variant.events and config.event_drop:
         raise ValueError(f"--event-drop: variant {variant.name!r} has no event tokens to drop")
+    if not variant.events and config.freeze_encoder:
+        raise ValueError(f"--freeze-encoder: variant {variant.name!r} has no event encoder")
     return replace(config, variant=variant, mode=mode, horizon=1 if mode == "keystep" else CHUNK_HORIZON,
                    encoder=encoder or config.encoder, rgb_drop=config.rgb_drop if variant.events else 0.0)

@@ -167,7 +167,7 @@ class EchoPolicy(nn.Module):
         # prefix embedders
         self.image = ImageEmbed(c.width, c.image_patch, c.image_grid)
         if v.events:
-            self.encoder = EventEncoder(c.encoder)
+            self.encoder = EventEncoder(c.encoder).requires_grad_(not c.freeze_encoder)
             self.event_proj = nn.Linear(d_enc, c.width)
         self.language = nn.Embedding(LANGUAGE_VOCAB, c.width)
         self.language_pos = nn.Parameter(torch.randn(c.language_tokens, c.width) * 0.02)

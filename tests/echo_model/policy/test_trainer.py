@@ -1,5 +1,6 @@
 """`echo-train policy`: checkpoints, resume, the pretrained encoder, the held-out report, the CLI."""
 import json
+from dataclasses import replace
 
 import pytest
 import torch
@@ -15,6 +16,7 @@ from echo_model.training.config import TrainConfig
 from echo_model.encoder.model import EventEncoder
 from echo_model.policy.saved import load_policy
 from echo_model.policy.trainer import build_policy, train_policy
+from echo_model.recipes import policy_config
 from tests.echo_model.policy.test_model import SMALL_ENCODER, small_config
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -62,6 +64,29 @@ def test_train_checkpoint_and_held_out_report(small_root, encoder_run, tmp_path)
 def stored_encoder(run):
     from safetensors.torch import load_file
     return load_file(str(run / ENCODER))
+
+
+@pytest.mark.parametrize("variant", ["rgb+event", "full"])
+def test_a_frozen_encoder_keeps_its_pretrained_weights_while_the_rest_trains(small_root, encoder_run, tmp_path,
+                                                                               variant):
+    config = replace(small_config(variant), freeze_encoder=True)
+    result = train_policy([small_root], tmp_path / "run", config, TRAIN, encoder_run=encoder_run, device="cpu",
+                          progress=False)
+    start = build_policy(config, encoder_run)
+    encoder = stored_encoder(encoder_run)
+    for key, value in result.model.encoder.state_dict().items():
+        assert torch.equal(value, encoder[key]), key
+    assert not torch.equal(result.model.event_proj.weight, start.event_proj.weight)  # the policy around it trains
+    trained = sum(p.numel() for p in result.model.parameters() if p.requires_grad)
+    assert trained == sum(p.numel() for n, p in start.named_parameters()
+                          if p.requires_grad and not n.startswith("encoder."))
+    model, _ = load_policy(tmp_path / "run")  # the flag is part of the run
+    assert model.config.freeze_encoder and not any(p.requires_grad for p in model.encoder.parameters())
+
+
+def test_an_rgb_policy_has_no_encoder_to_freeze():
+    with pytest.raises(ValueError, match="--freeze-encoder: variant 'rgb'"):
+        policy_config("tiny", "rgb", freeze_encoder=True)
 
 
 def test_resume_ends_where_an_uninterrupted_run_does(small_root, tmp_path):
