@@ -126,7 +126,7 @@ def train(roots: list[Path | str], out: Path | str, train_config: TrainConfig, m
                  f"{torch_device} x{info.world_size}")
 
         step, first_loss, loss_value = run_steps(
-            job.model, optimizer, job.samples, [p for p in job.model.parameters() if p.requires_grad], train_config,
+            job.model, optimizer, job.samples, [p for g in optimizer.param_groups for p in g["params"]], train_config,
             info, torch_device, start, out, desc=job.label, progress=progress, started=started, forward=job.forward,
             save=save, before_step=job.before_step)
 

@@ -77,13 +77,13 @@ def read_record(run: Path | str, kind: str, command: str) -> dict:
     return record
 
 
-def run_identity(record: dict, model_config: type | None = None, ignore: tuple[str, ...] = ()) -> dict:
+def run_identity(record: dict, model_config: type, ignore: tuple[str, ...] = ()) -> dict:
     """What makes two run.json records the same training: the datasets' fingerprints (not their paths), kind,
     episodes, model and data configs, and the train settings but those a resume may change and the `ignore`d ones
-    (("seed",): the same recipe trained from another seed). The train section, and the model section when its
-    dataclass `model_config` is given, are read through their config classes, so a field added since the run was
+    (("seed",): the same recipe trained from another seed). The train section and the model section (its
+    dataclass `model_config`) are read through their config classes, so a field added since the run was
     made counts as its default."""
-    model = _with_defaults(model_config, record.get("model")) if model_config is not None else record.get("model")
+    model = _with_defaults(model_config, record.get("model"))
     train = _with_defaults(TrainConfig, record.get("train", {}))
     return {"datasets": [d.get("fingerprint") for d in record.get("datasets", [])],
             **{k: record.get(k) for k in ("kind", "train_episodes", "heldout_episodes", "data")}, "model": model,
