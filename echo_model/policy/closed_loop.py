@@ -10,7 +10,9 @@ seeds are held out from training by choosing another `--seed` than the datasets'
 refused. The sensors are set up from the run's training datasets (event preset, camera, sampler) with the
 evaluated EV. Every finished episode is appended to the log (`<out>.jsonl` unless another is named) at once; a rerun
 skips what is there, and the tables (`<out>` Markdown, `<out>.csv`) and the contact sheet (`<out>.png`) are written
-from it. An episode that MuJoCo stopped with a fatal error is a failure; its log line keeps the message
+from it. Each log line also says how far along the task's scripted plan the episode got ("plan_reached" waypoints
+within 2 cm, in order, and "plan_closest_mm" per waypoint up to the first missed: echo_model.policy.rollout's
+`plan_progress`). An episode that MuJoCo stopped with a fatal error is a failure; its log line keeps the message
 ("physics_error") and the summary counts them. Tables of other rows or tasks (the ablations beside Table I, say)
 can be drawn from the same log.
 """
@@ -201,7 +203,8 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
                 on_decision(0, 0)
                 rollout = _rollout(run, kind, env, task, ev, seeds[i], budget, on_decision)
                 line = {"row": label, "task": task, "ev": ev, "episode": i, "seed": rollout.seed,
-                        "success": rollout.success, "frames": rollout.frames, "queries": rollout.queries}
+                        "success": rollout.success, "frames": rollout.frames, "queries": rollout.queries,
+                        "plan_reached": rollout.plan_reached, "plan_closest_mm": rollout.plan_closest_mm}
                 if rollout.physics_error:
                     line["physics_error"] = rollout.physics_error
                     physics_errors += 1

@@ -11,6 +11,9 @@ steps (the task's step budget).
 Chunk mode: every H control steps the pilot sees the last 16 RGB intervals of events and returns H absolute pose
 targets, one per control step.
 
+Both loops also measure how far along the task's scripted plan (computed from the scene at the start) the eef got:
+`plan_progress`, the diagnosis for a task a policy fails.
+
 Pilots: `PolicyPilot` (a trained policy), `PlannerPilot` (the task's scripted waypoints through the same loop: the
 sanity row) and `MeanActionPilot` (the training set's mean action every time: the trivial baseline).
 """
@@ -35,6 +38,7 @@ from echo_model.policy.model import EchoPolicy
 
 DecisionHook = Callable[[int, int], None]
 GRIPPER_SETTLE_STEPS = 10  # the planner's dwell for a gripper keystep
+PLAN_REACH_M = 0.02  # the eef "reached" a planned waypoint within this distance (plan_progress)
 MAX_KEYSTEP_QUERIES = 25  # keystep decisions per episode, the budget of PerAct-style keyframe evaluations
 
 
@@ -55,7 +59,8 @@ class Moment:
 @dataclass
 class Rollout:
     """One closed-loop episode: success, control steps run, decisions taken, and for the contact sheet the RGB
-    frame and window events at every decision. physics_error: the MuJoCo error that ended it ("" if none)."""
+    frame and window events at every decision. physics_error: the MuJoCo error that ended it ("" if none).
+    plan_reached, plan_closest_mm: how far along the task's scripted plan the eef got (`plan_progress`)."""
 
     seed: int
     success: bool
@@ -63,6 +68,8 @@ class Rollout:
     queries: int
     moments: list[Moment] = field(default_factory=list)
     physics_error: str = ""
+    plan_reached: int = 0
+    plan_closest_mm: list[float] = field(default_factory=list)
 
 
 @contextlib.contextmanager
@@ -117,6 +124,30 @@ def event_volume(moment: Moment, height: int, width: int) -> np.ndarray:
         return np.zeros((VOXEL_BINS, height, width), np.float32)
     e = moment.events
     return voxelize(e.t, e.x, e.y, e.p, t0, t1, VOXEL_BINS, height, width)
+
+
+def plan_progress(plan_pos: np.ndarray, positions: np.ndarray, reach_m: float = PLAN_REACH_M
+                  ) -> tuple[int, list[float]]:
+    """How far along a scripted plan an eef trajectory got: the planned positions (K, 3) are taken in order, each
+    reached at the first frame, from the previous one's on, where the eef (positions (T, 3), same frame, m) is within
+    `reach_m`. Returns the number reached and, per waypoint up to and including the first one missed, the closest
+    the eef came to it (mm) from the previous one's frame on. A gripper change that stays in place counts as reached
+    with the waypoint before it: the position says nothing about the fingers."""
+    start, closest = 0, []
+    for target in plan_pos:
+        distance = np.linalg.norm(positions[start:] - target, axis=1)
+        closest.append(round(float(distance.min()) * 1000, 1))
+        within = np.flatnonzero(distance <= reach_m)
+        if not len(within):
+            return len(closest) - 1, closest
+        start += int(within[0])
+    return len(closest), closest
+
+
+def planned_positions(env: WristEnv) -> np.ndarray:
+    """The task's scripted waypoints for the scene as it is now, in the base frame (K, 3) m."""
+    base_pos, base_rot = env.base_pose
+    return np.array([base_rot.T @ (w.pos - base_pos) for w in env.task.plan(env)])
 
 
 # ----------------------------------------------------------------------------------------------- pilots
@@ -195,6 +226,7 @@ def run_keysteps(env: WristEnv, pilot, setup: SensorSetup, seed: int, max_querie
     as the planner's follower does, so the planner pilot reproduces `run_demo` frame for frame.
     on_decision(frames run, decisions taken) runs after each decision has been driven (progress reporting)."""
     episode = OnlineEpisode(env, setup, seed)
+    plan_pos = planned_positions(env)
     pilot.begin(env, seed)
     start = env.eef_world
     rollout = Rollout(seed=int(seed), success=False, frames=0, queries=0)
@@ -219,6 +251,7 @@ def run_keysteps(env: WristEnv, pilot, setup: SensorSetup, seed: int, max_querie
             if on_decision is not None:
                 on_decision(episode.frame, rollout.queries)
     rollout.frames = episode.frame
+    rollout.plan_reached, rollout.plan_closest_mm = plan_progress(plan_pos, np.asarray(episode.positions))
     return rollout
 
 
@@ -228,6 +261,7 @@ def run_chunks(env: WristEnv, pilot, setup: SensorSetup, seed: int, window_inter
     decision) are applied one per control step; success is checked at every decision. on_decision as in
     run_keysteps."""
     episode = OnlineEpisode(env, setup, seed)
+    plan_pos = planned_positions(env)
     pilot.begin(env, seed)
     rollout = Rollout(seed=int(seed), success=False, frames=0, queries=0)
     base_pos, base_rot = env.base_pose
@@ -248,4 +282,5 @@ def run_chunks(env: WristEnv, pilot, setup: SensorSetup, seed: int, window_inter
             if on_decision is not None:
                 on_decision(episode.frame, rollout.queries)
     rollout.frames = episode.frame
+    rollout.plan_reached, rollout.plan_closest_mm = plan_progress(plan_pos, np.asarray(episode.positions))
     return rollout

@@ -23,7 +23,8 @@ from echo_model.training.config import TrainConfig
 from echo_model.policy.closed_loop import EvalConfig, eval_seeds, evaluate
 from echo_model.policy.model import EchoPolicy
 from echo_model.policy.conventions import pose_action
-from echo_model.policy.rollout import (MeanActionPilot, Moment, PlannerPilot, PolicyPilot, event_volume, run_chunks, run_keysteps, waypoint_from_action)
+from echo_model.policy.rollout import (MeanActionPilot, Moment, PlannerPilot, PolicyPilot, event_volume, plan_progress,
+                                      run_chunks, run_keysteps, waypoint_from_action)
 from echo_model.policy.trainer import train_policy
 from tests.echo_model.policy.test_model import small_config
 
@@ -57,6 +58,18 @@ def test_planner_through_the_loop_reproduces_generate(env):
         assert np.array_equal(m.events.p, events.p[inside])
     assert len(rollout.moments[2].events) > 0
     assert rollout.frames == 35 and not rollout.success  # the step budget stops it before the lid is shut
+    assert rollout.plan_reached == len(demo.keystep_frame) - 1  # every waypoint the follower finished, no more
+
+
+def test_plan_progress_takes_the_waypoints_in_order():
+    line = np.linspace([0, 0, 0], [0.3, 0, 0], 31)  # 1 cm per frame along x
+    plan = np.array([[0.1, 0.0, 0.0], [0.2, 0.015, 0.0], [0.05, 0.0, 0.0], [0.3, 0.0, 0.05]])
+    reached, closest = plan_progress(plan, line)
+    # the third waypoint lies behind the second one's frame: passed before, so missed in order
+    assert reached == 2 and closest == [0.0, 15.0, 140.0]  # from x = 0.19 m, where the second was reached
+    assert plan_progress(plan[[0, 1, 3]], line) == (2, [0.0, 15.0, 50.0])
+    assert plan_progress(plan[:2], line) == (2, [0.0, 15.0])
+    assert plan_progress(plan[:2], line, reach_m=0.01) == (1, [0.0, 15.0])
 
 
 class Recording:
@@ -188,6 +201,8 @@ def test_echo_eval_writes_tables_sheet_and_resumes(policy_run, tmp_path):
     lines = [json.loads(ln) for ln in out.with_suffix(".jsonl").read_text().splitlines()]
     assert len(lines) == 6 and {ln["ev"] for ln in lines} == {0.0, -4.0}
     assert all(ln["frames"] <= 3 and ln["seed"] == eval_seeds(config)[0] for ln in lines)
+    assert all(len(ln["plan_closest_mm"]) == ln["plan_reached"] + 1 for ln in lines)  # 3 frames end no plan
+    assert all(ln["plan_reached"] >= 1 for ln in lines if ln["row"] == "scripted planner")
     table = out.read_text()
     assert "| laptop N | laptop D | SR N | SR D |" in table and "scripted planner" in table and "mean action" in table
     assert out.with_suffix(".png").is_file() and out.with_suffix(".csv").read_text().count("\n") == 13
