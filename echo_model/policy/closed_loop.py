@@ -79,15 +79,18 @@ class PolicyRun:
         return math.ceil(BUDGET_MARGIN * max(frames)) if frames else default
 
 
-def open_run(path: Path, device: str, data: list[Path] | None = None) -> PolicyRun:
+def open_run(path: Path, device: str, data: list[Path] | None = None, requery_frames: int = 0) -> PolicyRun:
     """Load a policy run directory: its checkpoint and its training datasets, where run.json says (relative to the
-    run) or, when they moved, among the directories `data` (matched by fingerprint)."""
+    run) or, when they moved, among the directories `data` (matched by fingerprint). A keystep run evaluated with
+    `requery_frames` is labelled with it, so its episodes are logged apart from the keystep-only ones."""
     record = read_record(path, RUN_KIND, COMMAND)
     model, step = load_policy(path, device)
     datasets = [EchoDataset(root) for root in resolve_datasets(path, record, data)]
-    label = f"{Path(path).name} ({model.config.variant.name}, step {step})"
+    requery = requery_frames if model.config.mode == "keystep" else 0
+    asked = f", asked every {requery} steps" if requery else ""
+    label = f"{Path(path).name} ({model.config.variant.name}, step {step}{asked})"
     identity = run_identity(record, type(model.config), ignore=("seed",))
-    recipe = json.dumps({**identity, "step": step}, sort_keys=True)
+    recipe = json.dumps({**identity, "step": step, "requery_frames": requery}, sort_keys=True)
     return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets, recipe)
 
 
@@ -108,8 +111,9 @@ def eval_seeds(config: EvalConfig) -> list[int]:
 
 
 def _rollout(run: PolicyRun, kind: str, env: WristEnv, task: str, ev: float, seed: int, budget: int,
-             on_decision) -> Rollout:
-    """One episode of a row: kind "policy" (the run's policy), "planner" or "mean" (the run's mean action)."""
+             on_decision, requery_frames: int = 0) -> Rollout:
+    """One episode of a row: kind "policy" (the run's policy), "planner" or "mean" (the run's mean action).
+    requery_frames: re-asks within a segment, for the policy rows (the planner's plan is one waypoint per ask)."""
     cfg = run.model.config
     setup = run.sensor_setup(task, ev)
     if kind == "planner":
@@ -123,7 +127,7 @@ def _rollout(run: PolicyRun, kind: str, env: WristEnv, task: str, ev: float, see
         return run_chunks(env, pilot, setup, seed, cfg.chunk_event_intervals, max_frames=budget,
                           on_decision=on_decision)
     return run_keysteps(env, pilot, setup, seed, max_queries=MAX_KEYSTEP_QUERIES, max_frames=budget,
-                        on_decision=on_decision)
+                        on_decision=on_decision, requery_frames=requery_frames if kind == "policy" else 0)
 
 
 @dataclass
@@ -159,7 +163,7 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
     out = Path(out)
     if out.suffix.lower() != ".md":
         raise ValueError(f"--out {out}: name the Markdown table, e.g. results.md (.csv, .jsonl, .png go beside it)")
-    runs = [open_run(p, device, data) for p in run_paths]
+    runs = [open_run(p, device, data, config.requery_frames) for p in run_paths]
     labels = [r.label for r in runs]
     if len(set(labels)) != len(labels):
         raise ValueError(f"a run is given twice: {', '.join(str(p) for p in run_paths)}")
@@ -201,7 +205,7 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
                                     ev=f"{ev:g}")
 
                 on_decision(0, 0)
-                rollout = _rollout(run, kind, env, task, ev, seeds[i], budget, on_decision)
+                rollout = _rollout(run, kind, env, task, ev, seeds[i], budget, on_decision, config.requery_frames)
                 line = {"row": label, "task": task, "ev": ev, "episode": i, "seed": rollout.seed,
                         "success": rollout.success, "frames": rollout.frames, "queries": rollout.queries,
                         "plan_reached": rollout.plan_reached, "plan_closest_mm": rollout.plan_closest_mm}

@@ -10,8 +10,8 @@ from echo_data.sim import DEFAULT_MAX_FRAMES
 @dataclass(frozen=True)
 class EvalConfig:
     """tasks, evs: the columns. episodes per cell, seeded from `seed`. max_frames: step budget when the runs hold
-    no demos of a task (otherwise closed_loop.BUDGET_MARGIN x their longest). baselines: add the planner and mean
-    rows. pool_seeds: one table row per recipe, pooling the runs that differ only in their training seed."""
+    no demos of a task (otherwise closed_loop.BUDGET_MARGIN x their longest). requery_frames: re-ask keystep
+    policies within a segment (rollout.run_keysteps). baselines: add the planner and mean rows. pool_seeds: one table row per recipe, pooling the runs that differ only in their training seed."""
 
     tasks: tuple[str, ...]
     evs: tuple[float, ...] = field(default=(0.0, -4.0), metadata={
@@ -22,6 +22,9 @@ class EvalConfig:
     max_frames: int = field(default=DEFAULT_MAX_FRAMES, metadata={
         "help": "step budget for tasks the runs have no demos of (otherwise 1.5x their longest demo)"})
     baselines: bool = field(default=True, metadata={"help": "add the scripted-planner and mean-action rows"})
+    requery_frames: int = field(default=0, metadata={
+        "help": "keystep policies: ask again every N control steps while driving to a target (ours; 0: only at "
+                "keysteps, the paper's protocol). The rows are named with it"})
     pool_seeds: bool = field(default=False, metadata={
         "help": "one row per recipe: runs trained alike but for --seed pool their episodes, and their SR gets an "
                 "interval over the training runs"})
@@ -35,5 +38,7 @@ class EvalConfig:
                              f"{', '.join(TASKS)}")
         if not self.evs:
             raise ValueError("--ev: give at least one exposure shift, e.g. --ev 0 --ev -4")
+        if self.requery_frames < 0:
+            raise ValueError(f"--requery-frames must be >= 0 (0: ask only at keysteps), got {self.requery_frames}")
         if self.episodes < 1 or self.max_frames < 2:
             raise ValueError(f"--episodes must be >= 1 and --max-frames >= 2, got {self.episodes}, {self.max_frames}")

@@ -221,32 +221,52 @@ def waypoint_from_action(action: np.ndarray, moment: Moment, env: WristEnv, prev
 
 
 def run_keysteps(env: WristEnv, pilot, setup: SensorSetup, seed: int, max_queries: int,
-                 max_frames: int = DEFAULT_MAX_FRAMES, on_decision: DecisionHook | None = None) -> Rollout:
+                 max_frames: int = DEFAULT_MAX_FRAMES, on_decision: DecisionHook | None = None,
+                 requery_frames: int = 0) -> Rollout:
     """One keystep-mode episode (see the module doc). The follower starts each segment from the previous target,
     as the planner's follower does, so the planner pilot reproduces `run_demo` frame for frame.
-    on_decision(frames run, decisions taken) runs after each decision has been driven (progress reporting)."""
+    on_decision(frames run, decisions taken) runs after each decision has been driven (progress reporting).
+    requery_frames > 0 (ours): while the arm drives to a target the pilot is asked again every that many control
+    steps, with the events since the last keystep (what a dense keystep sample holds), and the arm turns toward the
+    new target from where its reference is; max_queries counts the keysteps reached, not these re-asks."""
     episode = OnlineEpisode(env, setup, seed)
     plan_pos = planned_positions(env)
     pilot.begin(env, seed)
     start = env.eef_world
     rollout = Rollout(seed=int(seed), success=False, frames=0, queries=0)
-    previous, t_keystep = None, 0
+    previous, t_keystep, keysteps = None, 0, 0
     with _ends_on_physics_error(rollout):
         while True:
             moment = episode.moment(t_keystep)
             rollout.moments.append(moment)
             rollout.success = bool(env.task.success(env))
-            if rollout.success or rollout.queries >= max_queries or episode.frame + 1 >= max_frames:
+            if rollout.success or keysteps >= max_queries or episode.frame + 1 >= max_frames:
                 break
             waypoint = pilot.next_waypoint(moment, env, previous)
             rollout.queries += 1
+            keysteps += 1
             if waypoint is None:
                 break
             follower = WaypointFollower(*((previous.pos, previous.rot) if previous is not None else start),
                                         [waypoint], dt=FRAME_US / 1e6)
+            since_asked = 0
             while not follower.done and episode.frame + 1 < max_frames:
-                episode.step(env.pose_action(*follower.reference()))
+                if requery_frames and since_asked == requery_frames:
+                    again = episode.moment(moment.window_us[1])
+                    rollout.moments.append(again)
+                    rollout.success = bool(env.task.success(env))
+                    if rollout.success:
+                        break
+                    waypoint = pilot.next_waypoint(again, env, previous) or waypoint
+                    rollout.queries += 1
+                    follower = WaypointFollower(reference[0], reference[1], [waypoint], dt=FRAME_US / 1e6)
+                    since_asked = 0
+                reference = follower.reference()
+                episode.step(env.pose_action(*reference))
                 follower.update(*env.eef_world)
+                since_asked += 1
+            if rollout.success:
+                break
             previous, t_keystep = waypoint, moment.window_us[1]
             if on_decision is not None:
                 on_decision(episode.frame, rollout.queries)

@@ -125,6 +125,28 @@ def test_policy_pilot_keystep_and_chunk_loops(env):
     assert [m.window_us for m in chunk_pilot.seen] == [(0, 0), (0, 4 * FRAME_US), (4 * FRAME_US, 8 * FRAME_US)]
 
 
+class FarTarget:
+    """A pilot whose every target lies 30 cm ahead of the eef: no segment ends within a few frames."""
+
+    def begin(self, env, seed):
+        pass
+
+    def next_waypoint(self, moment, env, previous):
+        pos, rot = env.eef_world
+        return Waypoint("far", pos + [0.3, 0.0, 0.0], rot, -1.0)
+
+
+def test_requery_asks_again_inside_a_segment_with_the_events_since_the_keystep(env):
+    setup = SensorSetup.from_preset(0.0, "ideal")
+    pilot = Recording(FarTarget())
+    rollout = run_keysteps(env, pilot, setup, SEED, max_queries=2, max_frames=13, requery_frames=3)
+    assert [m.frame for m in pilot.seen] == [0, 3, 6, 9] and rollout.queries == 4
+    assert [m.frame for m in rollout.moments] == [0, 3, 6, 9, 12]
+    assert all(m.window_us == (0, m.frame * FRAME_US) for m in rollout.moments)  # one segment: since keystep 0
+    once = run_keysteps(env, Recording(FarTarget()), setup, SEED, max_queries=2, max_frames=13)
+    assert once.queries == 1 and [m.frame for m in once.moments] == [0, 12]
+
+
 NINE_CONTACTS = ("mj_narrowphase: collision function returned 9 contacts for geom pair (88, 90), expected at most 8 "
                  "from mj_maxContact")  # what MuJoCo 3.9 raised in a laptop rollout whose lid shut onto the base
 
@@ -226,6 +248,19 @@ def test_echo_eval_writes_tables_sheet_and_resumes(policy_run, tmp_path):
     assert bad.exit_code == 2 and "unknown task" in bad.output
     missing = runner.invoke(app, ["run", str(tmp_path / "none"), "--task", "laptop", "--out", str(tmp_path / "z.md")])
     assert missing.exit_code == 1 and missing.output.startswith("error:") and "Traceback" not in missing.output
+
+
+def test_echo_eval_requery_rows_are_named_and_logged_apart(policy_run, tmp_path):
+    out = tmp_path / "results.md"
+    plain = EvalConfig(tasks=("laptop",), evs=(0.0,), episodes=1, seed=1000, max_frames=6, baselines=False)
+    assert evaluate([policy_run], plain, out, progress=False).new == 1
+    asked = replace(plain, requery_frames=2)
+    assert evaluate([policy_run], asked, out, progress=False).new == 1  # not taken for the keystep-only episode
+    rows = [json.loads(ln)["row"] for ln in out.with_suffix(".jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and rows[1] == rows[0].replace(")", ", asked every 2 steps)")
+    assert "asked every 2 steps" in out.read_text()
+    with pytest.raises(ValueError, match="--requery-frames"):
+        replace(plain, requery_frames=-1)
 
 
 def test_echo_eval_logs_an_episode_mujoco_stopped_and_counts_it(policy_run, tmp_path, monkeypatch):
