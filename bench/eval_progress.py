@@ -66,7 +66,7 @@ def main() -> None:
         sr = 100 * np.mean([e["success"] for e in episodes])
         where = ", ".join([f"before {k}: {len(v)} ({np.median(v):.0f} mm)" for k, v in sorted(stops.items())]
                           + ([f"after all: {failed_on_plan}"] if failed_on_plan else []))
-        print(f"  {row[:40]:40s} EV {ev:4g}  SR {sr:5.1f} % of {len(episodes):3d}  stopped {where or '-'}")
+        print(f"  {row[:58]:58s} EV {ev:4g}  SR {sr:5.1f} % of {len(episodes):3d}  stopped {where or '-'}")
 
 
 if __name__ == "__main__":
