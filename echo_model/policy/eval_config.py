@@ -11,7 +11,8 @@ from echo_data.sim import DEFAULT_MAX_FRAMES
 class EvalConfig:
     """tasks, evs: the columns. episodes per cell, seeded from `seed`. max_frames: step budget when the runs hold
     no demos of a task (otherwise closed_loop.BUDGET_MARGIN x their longest). requery_frames: re-ask keystep
-    policies within a segment (rollout.run_keysteps). baselines: add the planner and mean rows. pool_seeds: one table row per recipe, pooling the runs that differ only in their training seed."""
+    policies within a segment (rollout.run_keysteps). baselines: add the planner and mean rows. pool_seeds: one
+    table row per recipe, pooling the runs that differ only in their training seed."""
 
     tasks: tuple[str, ...]
     evs: tuple[float, ...] = field(default=(0.0, -4.0), metadata={
