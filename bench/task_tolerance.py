@@ -6,7 +6,7 @@ closed loop and moved off by a fixed error, against the planner itself.
 Rows per task, each on the same `--episodes` evaluation seeds (`demo_seed(1000, i, 0)`, echo-eval's default):
 - planner: the task's waypoints with their own speed, tolerance, via points and dwell (echo-eval's planner row);
 - as policy, E mm: the same waypoints as a keystep policy hands them to the loop (echo_model.policy.rollout's
-  `waypoint_from_action`: default speed and tolerances, straight lines, a settle dwell only where the gripper
+  `policy_waypoint`: default speed and tolerances, straight lines, a settle dwell only where the gripper
   changes), each target moved E mm in a random direction (seeded per episode; E = 0 is a perfect policy).
 Both go through `run_keysteps` with echo-eval's step budget (1.5x the planner's own episode) and 25 decisions.
 The gap between "planner" and "as policy, 0 mm" is what the policy interface itself costs; the fall-off with E says
@@ -27,7 +27,7 @@ from echo_data.sim.env import WristEnv
 from echo_data.sim.planner import Waypoint
 from echo_data.sim.tasks import TASKS, make_task
 from echo_model.policy.closed_loop import BUDGET_MARGIN
-from echo_model.policy.rollout import GRIPPER_SETTLE_STEPS, MAX_KEYSTEP_QUERIES, PlannerPilot, run_keysteps
+from echo_model.policy.rollout import MAX_KEYSTEP_QUERIES, PlannerPilot, policy_waypoint, run_keysteps
 
 EVAL_SEED = 1000
 
@@ -48,9 +48,7 @@ class OffsetPlannerPilot(PlannerPilot):
             return None
         direction = self._rng.normal(size=3)
         offset = self.error_m * direction / np.linalg.norm(direction)
-        gripper_before = previous.gripper if previous is not None else -1.0
-        dwell = GRIPPER_SETTLE_STEPS if planned.gripper != gripper_before else 0
-        return Waypoint("policy", planned.pos + offset, planned.rot, planned.gripper, dwell=dwell)
+        return policy_waypoint(planned.pos + offset, planned.rot, planned.gripper, previous)
 
 
 def run_row(env: WristEnv, setup: SensorSetup, pilot, seeds: list[int], budgets: list[int]) -> dict:

@@ -212,9 +212,15 @@ def waypoint_from_action(action: np.ndarray, moment: Moment, env: WristEnv, prev
     """A keystep action (10,) taken at `moment` as a world-frame waypoint for the follower."""
     target = action_target(action, moment.proprio["eef_pos"])
     base_pos, base_rot = env.base_pose
+    return policy_waypoint(base_pos + base_rot @ target.pos, base_rot @ target.rot, target.gripper, previous)
+
+
+def policy_waypoint(pos: np.ndarray, rot: np.ndarray, gripper: float, previous: Waypoint | None) -> Waypoint:
+    """A policy's world-frame target (pos (3,) m, rot (3, 3), gripper +-1) as the follower drives it: default speed
+    and tolerances, a straight line, the settle dwell only where the gripper command changes from `previous`'s."""
     gripper_before = previous.gripper if previous is not None else -1.0
-    dwell = GRIPPER_SETTLE_STEPS if target.gripper != gripper_before else 0
-    return Waypoint("policy", base_pos + base_rot @ target.pos, base_rot @ target.rot, target.gripper, dwell=dwell)
+    dwell = GRIPPER_SETTLE_STEPS if gripper != gripper_before else 0
+    return Waypoint("policy", pos, rot, gripper, dwell=dwell)
 
 
 # ----------------------------------------------------------------------------------------------- loops
