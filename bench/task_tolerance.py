@@ -51,9 +51,8 @@ class OffsetPlannerPilot(PlannerPilot):
         return policy_waypoint(planned.pos + offset, planned.rot, planned.gripper, previous)
 
 
-def run_row(env: WristEnv, setup: SensorSetup, pilot, seeds: list[int], budgets: list[int]) -> dict:
-    outcomes = [run_keysteps(env, pilot, setup, s, max_queries=MAX_KEYSTEP_QUERIES, max_frames=b)
-                for s, b in zip(seeds, budgets)]
+def summarise(outcomes: list) -> dict:
+    """Success rate, mean frames and decisions, and MuJoCo errors of a row's rollouts."""
     return {"success": float(np.mean([o.success for o in outcomes])),
             "frames": float(np.mean([o.frames for o in outcomes])),
             "decisions": float(np.mean([o.queries for o in outcomes])),
@@ -66,13 +65,12 @@ def bench_task(name: str, episodes: int, errors_mm: list[float]) -> list[dict]:
     seeds = [demo_seed(EVAL_SEED, i, 0) for i in range(episodes)]
     planner = [run_keysteps(env, PlannerPilot(), setup, s, max_queries=10**6, max_frames=10**6) for s in seeds]
     budgets = [math.ceil(BUDGET_MARGIN * p.frames) for p in planner]
-    rows = [{"task": name, "row": "planner", "success": float(np.mean([p.success for p in planner])),
-             "frames": float(np.mean([p.frames for p in planner])),
-             "decisions": float(np.mean([p.queries for p in planner])),
-             "physics_errors": sum(bool(p.physics_error) for p in planner)}]
+    rows = [{"task": name, "row": "planner", **summarise(planner)}]
     for error in errors_mm:
-        rows.append({"task": name, "row": f"as policy, {error:g} mm",
-                     **run_row(env, setup, OffsetPlannerPilot(error / 1000), seeds, budgets)})
+        offset = [run_keysteps(env, OffsetPlannerPilot(error / 1000), setup, s, max_queries=MAX_KEYSTEP_QUERIES,
+                               max_frames=b) for s, b in zip(seeds, budgets)]
+        rows.append({"task": name, "row": f"as policy, {error:g} mm", **summarise(offset)})
+    env.close()
     return rows
 
 
