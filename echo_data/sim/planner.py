@@ -9,6 +9,7 @@ import numpy as np
 from echo_data.sim.geometry import rotation_angle, slerp_mat
 
 GRIPPER_OPEN, GRIPPER_CLOSED = -1.0, 1.0
+REACH_TOL_M, REACH_ROT_TOL_RAD = 0.01, 0.1  # a waypoint's default arrival tolerances
 
 
 @dataclass(frozen=True)
@@ -26,8 +27,8 @@ class Waypoint:
     gripper: float
     speed: float = 0.25
     turn_speed: float = 1.5
-    tol: float = 0.01
-    rot_tol: float = 0.1
+    tol: float = REACH_TOL_M
+    rot_tol: float = REACH_ROT_TOL_RAD
     patience: int = 20
     dwell: int = 0
     via: tuple[np.ndarray, ...] = ()

@@ -12,7 +12,8 @@ Keystep mode (H = 1), one sample per keystep k < K - 1 of an episode, at frame f
                                         (6), gripper command (1, -1 open / +1 closed)
 
 Dense keystep samples (`dense_keysteps`, ours): one sample per frame f before the last keystep, the target the next
-keystep after f, the events those since the last keystep before f; at keystep frames these are the samples above.
+keystep after f that the arm has not already reached at f (`target_keystep`), the events those since the last
+keystep before f; at keystep frames whose next keystep is not reached yet these are the samples above.
 
 Chunk mode (H = 16), one sample per frame f < F - 1: events over the last 16 RGB intervals, actions h = 0..15 the
 eef pose of frame f+1+h (position relative to frame f) and the gripper command sent after frame f+h, clamped at
@@ -38,9 +39,13 @@ from echo_data.api import EchoEpisode
 from echo_data.events.voxelize import VOXEL_BINS
 from echo_data.events.windows import recent_intervals_window
 from echo_data.loader import EpisodeCache, EpisodeSelection, StreamOrder
+from echo_data.sim.geometry import rotation_angle
+from echo_data.sim.planner import REACH_ROT_TOL_RAD, REACH_TOL_M
 from echo_data.store import DatasetError
 from echo_model.policy.config import PolicyConfig
-from echo_model.policy.conventions import observation, pose_action, state_vector
+from echo_model.policy.conventions import observation, pose_action, quat_to_matrix, state_vector
+
+FINGERS_SETTLED = 0.02  # gripper opening in [0, 1]: fingers this close to a keystep's opening have stopped moving
 
 # ----------------------------------------------------------------------------------------------- episodes
 
@@ -92,6 +97,27 @@ def next_keystep(tables: EpisodeTables, frame: int) -> int:
     return int(np.searchsorted(tables.keystep_frame, frame, side="right"))
 
 
+def reached(tables: EpisodeTables, frame: int, k: int) -> bool:
+    """Whether the arm at `frame` is already where keystep k leaves it: eef within the follower's arrival
+    tolerances of k's target pose (REACH_TOL_M, REACH_ROT_TOL_RAD) and fingers within FINGERS_SETTLED of their
+    opening at k's frame."""
+    near = np.linalg.norm(tables.eef_pos[frame] - tables.target_pos[k]) <= REACH_TOL_M
+    turn = quat_to_matrix(tables.eef_quat[frame]).T @ quat_to_matrix(tables.target_quat[k])
+    fingers = abs(tables.gripper[frame] - tables.gripper[tables.keystep_frame[k]]) <= FINGERS_SETTLED
+    return bool(near and rotation_angle(turn) <= REACH_ROT_TOL_RAD and fingers)
+
+
+def target_keystep(config: PolicyConfig, tables: EpisodeTables, frame: int) -> int:
+    """The keystep a keystep-mode sample at `frame` aims at: the next one; a dense sample skips those the arm has
+    already reached there, since closed loop asks the policy again once it arrives and the answer must move on
+    (the last keystep is never skipped)."""
+    k = next_keystep(tables, frame)
+    if config.dense_keysteps:
+        while k < len(tables.keystep_frame) - 1 and reached(tables, frame, k):
+            k += 1
+    return k
+
+
 def samples_per_episode(config: PolicyConfig, tables: EpisodeTables) -> int:
     """Every keystep with a next keystep (dense: every frame before the last keystep), or every frame with a
     next frame (chunk mode)."""
@@ -107,7 +133,7 @@ def sample_state_actions(config: PolicyConfig, tables: EpisodeTables, index: int
     f = sample_frame(config, tables, index)
     state = state_vector(tables.eef_pos[f], tables.eef_quat[f], tables.gripper[f])
     if config.mode == "keystep":
-        k = next_keystep(tables, f)
+        k = target_keystep(config, tables, f)
         actions = pose_action(tables.eef_pos[f], tables.target_pos[k], tables.target_quat[k],
                               tables.keystep_gripper[k])[None]
     else:
@@ -127,7 +153,7 @@ def sample_windows(config: PolicyConfig, tables: EpisodeTables, index: int) -> t
     t = tables.t_us
     f = sample_frame(config, tables, index)
     if config.mode == "keystep":
-        k = next_keystep(tables, f)
+        k = target_keystep(config, tables, f)
         before = np.searchsorted(tables.keystep_frame, f, side="left") - 1  # last keystep strictly before f
         start = int(t[tables.keystep_frame[before]]) if before >= 0 else int(t[f])
         return (start, int(t[f])), (int(t[f]), int(t[tables.keystep_frame[k]]))

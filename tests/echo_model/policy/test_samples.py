@@ -13,7 +13,8 @@ from echo_model.policy.context import context_slots
 from echo_data.loader import split_episodes
 from echo_model.recipes import policy_config
 from echo_model.policy.conventions import (action_target, matrix_to_rot6d, pose_action, quat_to_matrix, rot6d_to_matrix, tokenize)
-from echo_model.policy.samples import PolicySamples, normalization_stats
+from echo_model.policy.samples import (EpisodeTables, PolicySamples, normalization_stats, next_keystep,
+                                       sample_state_actions, target_keystep)
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -68,29 +69,66 @@ def test_keystep_samples_follow_the_tables(root):
         assert bytes((item["language"][item["language"] > 0] - 1).tolist()).decode() == ep.info["instruction"]
 
 
-def test_dense_keystep_samples_aim_at_the_next_keystep(root):
+def test_dense_keystep_samples_aim_at_the_next_unreached_keystep(root):
     config = replace(policy_config("tiny", "full"), dense_keysteps=True)
     sparse = PolicySamples(all_episodes(root), policy_config("tiny", "full"), shuffle=False)
     samples = PolicySamples(all_episodes(root), config, shuffle=False)
     ep = Dataset(root).episode(0)
-    keys, steps = ep.keysteps.to_pydict(), ep.steps.to_pydict()
-    frames, t = keys["frame"], ep.t_us
+    keys, t = ep.keysteps.to_pydict(), ep.t_us
+    frames = keys["frame"]
+    tables = samples.tables[(0, 0)]
     assert len(samples) == 3 * frames[-1]  # every frame before the last keystep
     for f in range(frames[-1]):
         item = samples[f]
         assert int(item["index"]) == f and np.array_equal(item["rgb"].numpy(), ep.frame(f))
-        k = next(i for i, kf in enumerate(frames) if kf > f)  # the next keystep after f
+        k = target_keystep(config, tables, f)
+        assert k >= next(i for i, kf in enumerate(frames) if kf > f)  # the next keystep after f, or one past it
         last = max([kf for kf in frames if kf < f], default=f)  # the last keystep before f
         np.testing.assert_allclose(item["actions"].numpy()[0, :3],
-                                   np.array(keys["target_pos"][k]) - np.array(steps["eef_pos"][f]), atol=1e-6)
+                                   np.array(keys["target_pos"][k]) - tables.eef_pos[f], atol=1e-6)
         np.testing.assert_array_equal(item["events"].numpy(), episode_volume(ep, t[last], t[f]))
         np.testing.assert_array_equal(item["future_events"].numpy(), episode_volume(ep, t[f], t[frames[k]]))
-        if f in frames:  # at a keystep frame the dense sample is the keystep sample
+        if f in frames and k == next_keystep(tables, f):  # at a keystep frame the dense sample is the keystep sample
             sparse_item = sparse[frames.index(f)]
             for key in ("actions", "events", "future_events", "state", "context_centres"):
                 assert torch.equal(item[key], sparse_item[key]), key
     with pytest.raises(ValueError, match="keystep mode only"):
         replace(policy_config("tiny", "full", "chunk"), dense_keysteps=True)
+
+
+def approach_then_grasp(turn_at_frame_9_rad: float = 0.0) -> EpisodeTables:
+    """Keysteps at frames 0, 10, 14, 20: reach (0.1, 0, 0) open, close the fingers there, lift 10 cm closed. The
+    eef is 15 mm short at frame 8, 5 mm at frame 9; the fingers close over frames 11-13 (1.0 -> 0.31, 0.30 at the
+    keystep frame 14)."""
+    x = np.array([0.0] * 8 + [0.085, 0.095] + [0.1] * 11)
+    z = np.array([0.0] * 15 + [0.02, 0.04, 0.06, 0.08, 0.09, 0.1])
+    eef_pos = np.stack([x, np.zeros(21), z], 1)
+    eef_quat = np.tile([0.0, 0.0, 0.0, 1.0], (21, 1))
+    eef_quat[9] = [0.0, 0.0, np.sin(turn_at_frame_9_rad / 2), np.cos(turn_at_frame_9_rad / 2)]
+    gripper = np.array([1.0] * 11 + [0.7, 0.4, 0.31] + [0.3] * 7)
+    return EpisodeTables(
+        t_us=np.arange(21, dtype=np.int64) * 50_000, eef_pos=eef_pos, eef_quat=eef_quat, gripper=gripper,
+        gripper_command=np.where(np.arange(21) >= 10, 1.0, -1.0), keystep_frame=np.array([0, 10, 14, 20]),
+        target_pos=np.array([[0.0, 0, 0], [0.1, 0, 0], [0.1, 0, 0], [0.1, 0, 0.1]]),
+        target_quat=np.tile([0.0, 0.0, 0.0, 1.0], (4, 1)), keystep_gripper=np.array([-1.0, -1.0, 1.0, 1.0]),
+        instruction="grasp")
+
+
+def test_dense_samples_skip_the_keysteps_the_arm_has_reached():
+    dense = replace(policy_config("tiny", "rgb"), dense_keysteps=True)
+    tables = approach_then_grasp()
+    # 15 mm short: still the approach; 5 mm short with open fingers: the arrival, so close them (keystep 2);
+    # fingers still closing: close; fingers settled (0.31 vs 0.30): lift; the last keystep is the last target.
+    expected = {0: 1, 7: 1, 8: 1, 9: 2, 10: 2, 11: 2, 12: 2, 13: 3, 14: 3, 19: 3}
+    assert {f: target_keystep(dense, tables, f) for f in expected} == expected
+    assert [next_keystep(tables, f) for f in (8, 9, 13)] == [1, 1, 2]  # the next keystep, for comparison
+    _, actions = sample_state_actions(dense, tables, 9)
+    np.testing.assert_allclose(actions[0, :3], [0.005, 0.0, 0.0], atol=1e-9)
+    assert actions[0, -1] == 1.0  # close the fingers
+    # Turned 0.2 rad off the target (the follower's tolerance is 0.1 rad): not yet arrived.
+    assert target_keystep(dense, approach_then_grasp(0.2), 9) == 1
+    # The paper's keystep samples (keystep frames only) keep the next keystep.
+    assert target_keystep(policy_config("tiny", "rgb"), tables, 9) == 1
 
 
 def test_chunk_samples_clamp_at_the_end_and_mask_missing_future(root):
