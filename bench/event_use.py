@@ -5,9 +5,11 @@ gripper sign accuracy) with the events as recorded, zeroed, taken from another s
 pad-masked (the mask training's event drop uses: no event tokens, no event summary in the context), and with the RGB
 kept or pad-masked (the mask training's RGB drop uses); and, with everything as recorded, the share
 of attention the last action token gives each prefix segment (image, event, language, context, foresight) per layer,
-averaged over heads, flow steps and samples. Same samples and the same flow noise in every mode.
+averaged over heads, flow steps and samples. Same samples and the same flow noise in every mode; `--noise-scale S`
+multiplies that noise (as `echo-eval run --noise-scale`; 0: every flow starts at the Gaussian's mean).
 
-    python bench/event_use.py runs/rgb runs/rgb+event runs/full --data val/*_ev-4 [--batches 20] [--out use.json]
+    python bench/event_use.py runs/rgb runs/rgb+event runs/full --data val/*_ev-4 [--batches 20] [--noise-scale S]
+        [--out use.json]
 """
 from __future__ import annotations
 
@@ -57,7 +59,8 @@ def prefix_segments(config) -> dict[str, tuple[int, int]]:
 
 
 @torch.no_grad()
-def measure(model, samples, batches: int, events: str, rgb: str, recorder: AttentionRecorder | None) -> dict:
+def measure(model, samples, batches: int, events: str, rgb: str, recorder: AttentionRecorder | None,
+            noise_scale: float = 1.0) -> dict:
     loader = DataLoader(samples, batch_sampler=StreamBatches(BATCH, 0, batches))
     noise_gen, perm_gen = torch.Generator().manual_seed(0), torch.Generator().manual_seed(1)
     errors = []
@@ -71,7 +74,7 @@ def measure(model, samples, batches: int, events: str, rgb: str, recorder: Atten
         elif "events" in batch and events == "shuffled":
             batch["events"] = batch["events"][torch.randperm(len(batch["events"]), generator=perm_gen)]
         none = torch.zeros(len(batch["actions"]), dtype=torch.bool)
-        noise = torch.randn(batch["actions"].shape, generator=noise_gen)
+        noise = noise_scale * torch.randn(batch["actions"].shape, generator=noise_gen)
         actions = model.sample_actions(batch, noise=noise, image_keep=none if rgb == "masked" else None,
                                        event_keep=none if events == "masked" else None)
         errors.append(action_errors(actions, batch["actions"]))
@@ -92,6 +95,7 @@ def main() -> None:
     ap.add_argument("runs", nargs="+", help="echo-train policy run directories")
     ap.add_argument("--data", nargs="+", required=True, help="datasets none of the runs trained on")
     ap.add_argument("--batches", type=int, default=20, help=f"batches of {BATCH} samples per mode")
+    ap.add_argument("--noise-scale", type=float, default=1.0, help="flow noise x S (0: from the Gaussian's mean)")
     ap.add_argument("--out", help="write the report as JSON here")
     a = ap.parse_args()
     torch.set_num_threads(1)
@@ -105,7 +109,7 @@ def main() -> None:
         modes = MODES if model.config.variant.events else MODES[:1]
         report[run] = {}
         for i, (events, rgb) in enumerate(modes):
-            r = measure(model, samples, batches, events, rgb, recorder if i == 0 else None)
+            r = measure(model, samples, batches, events, rgb, recorder if i == 0 else None, a.noise_scale)
             report[run][f"events {events}, rgb {rgb}"] = r
             print(f"{run}  events {events:8s} rgb {rgb:6s}  position {r['position_mm']:6.1f} mm  rotation "
                   f"{r['rotation_deg']:5.1f} deg  gripper {r['gripper_accuracy']:.3f}", flush=True)

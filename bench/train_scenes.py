@@ -2,13 +2,14 @@
 And with its first target given by the planner: is the first decision what it loses?
 
     python bench/train_scenes.py runs/rgb-only-umbrella-9k --data data/umbrella_ev0 --task umbrella [--episodes 8]
-        [--planner-first]
+        [--planner-first] [--noise-scale S]
 
 Runs the first `--episodes` seeds of the dataset's episodes through echo-eval's keystep loop at EV 0 (the run's
 sensors and step budget, 25 keysteps) and prints per episode success, frames, decisions, how many of the
 policy's targets close the gripper, and plan progress.
 --planner-first: the first decision is the planner's first waypoint, handed over as a policy's target would be
 (bench/task_tolerance.py's OffsetPlannerPilot at 0 mm); the policy takes every decision after it.
+--noise-scale: the policy's flow noise, as `echo-eval run --noise-scale` (1: sampled, 0: from the Gaussian's mean).
 """
 from __future__ import annotations
 
@@ -62,8 +63,9 @@ def main() -> None:
     parser.add_argument("--task", required=True)
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--planner-first", action="store_true", help="the planner names the first target")
+    parser.add_argument("--noise-scale", type=float, default=1.0, help="flow noise x S (0: deterministic)")
     args = parser.parse_args()
-    run = open_run(args.run, "cpu")
+    run = open_run(args.run, "cpu", noise_scale=args.noise_scale)
     seeds = EchoDataset(args.data).episodes.column("seed").to_pylist()[: args.episodes]
     budget = run.step_budget(args.task, EvalConfig(tasks=(args.task,)).max_frames)
     env = WristEnv(make_task(args.task), resolution=run.rgb_size[0])
@@ -71,7 +73,8 @@ def main() -> None:
     wins = 0
     print(f"{'seed':>20s} success frames decisions closing reached closest (mm)")
     for seed in seeds:
-        policy = CountingCloses(PolicyPilot(run.model, make_task(args.task).instruction))
+        pilot = PolicyPilot(run.model, make_task(args.task).instruction, noise_scale=args.noise_scale)
+        policy = CountingCloses(pilot)
         r = run_keysteps(env, PlannerFirst(policy) if args.planner_first else policy, setup, seed,
                          MAX_KEYSTEP_QUERIES, budget)
         wins += r.success

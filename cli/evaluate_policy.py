@@ -12,8 +12,8 @@ from echo_model.policy.eval_config import EvalConfig
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    @dataclass_flags(EvalConfig, ("evs", "episodes", "seed", "max_frames", "requery_frames", "baselines",
-                                  "pool_seeds"), into="settings")
+    @dataclass_flags(EvalConfig, ("evs", "episodes", "seed", "max_frames", "requery_frames", "noise_scale",
+                                  "baselines", "pool_seeds"), into="settings")
     def run(
         runs: list[Path] = typer.Argument(..., help="run directories of echo-train policy (one table row each, or "
                                                     "one per recipe with --pool-seeds)"),

@@ -57,6 +57,7 @@ class PolicyRun:
     rgb_size: tuple[int, int]
     datasets: list[EchoDataset]
     recipe: str  # its run identity without the training seed, and its step: equal for replicas of a recipe
+    noise_scale: float = 1.0  # the flow noise of its policy rows (rollout.PolicyPilot)
 
     @property
     def training_seeds(self) -> set[int]:
@@ -79,19 +80,23 @@ class PolicyRun:
         return math.ceil(BUDGET_MARGIN * max(frames)) if frames else default
 
 
-def open_run(path: Path, device: str, data: list[Path] | None = None, requery_frames: int = 0) -> PolicyRun:
+def open_run(path: Path, device: str, data: list[Path] | None = None, requery_frames: int = 0,
+             noise_scale: float = 1.0) -> PolicyRun:
     """Load a policy run directory: its checkpoint and its training datasets, where run.json says (relative to the
     run) or, when they moved, among the directories `data` (matched by fingerprint). A keystep run evaluated with
-    `requery_frames` is labelled with it, so its episodes are logged apart from the keystep-only ones."""
+    `requery_frames`, or any run with a `noise_scale` other than 1, is labelled with it, so its episodes are logged
+    apart from the default ones."""
     record = read_record(path, RUN_KIND, COMMAND)
     model, step = load_policy(path, device)
     datasets = [EchoDataset(root) for root in resolve_datasets(path, record, data)]
     requery = requery_frames if model.config.mode == "keystep" else 0
     asked = f", asked every {requery} steps" if requery else ""
-    label = f"{Path(path).name} ({model.config.variant.name}, step {step}{asked})"
+    noise = f", noise x{noise_scale:g}" if noise_scale != 1.0 else ""
+    label = f"{Path(path).name} ({model.config.variant.name}, step {step}{asked}{noise})"
     identity = run_identity(record, type(model.config), ignore=("seed",))
-    recipe = json.dumps({**identity, "step": step, "requery_frames": requery}, sort_keys=True)
-    return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets, recipe)
+    recipe = json.dumps({**identity, "step": step, "requery_frames": requery, "noise_scale": noise_scale},
+                        sort_keys=True)
+    return PolicyRun(Path(path), label, model, tuple(record["data"]["rgb_size"]), datasets, recipe, noise_scale)
 
 
 def table_rows(runs: list[PolicyRun], pool_seeds: bool) -> list[Row]:
@@ -122,7 +127,7 @@ def _rollout(run: PolicyRun, kind: str, env: WristEnv, task: str, ev: float, see
     if kind == "mean":
         pilot = MeanActionPilot(run.model.action_mean.cpu().numpy(), cfg.horizon)
     else:
-        pilot = PolicyPilot(run.model, make_task(task).instruction, run.model.action_mean.device)
+        pilot = PolicyPilot(run.model, make_task(task).instruction, run.model.action_mean.device, run.noise_scale)
     if cfg.mode == "chunk":
         return run_chunks(env, pilot, setup, seed, cfg.chunk_event_intervals, max_frames=budget,
                           on_decision=on_decision)
@@ -163,7 +168,7 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
     out = Path(out)
     if out.suffix.lower() != ".md":
         raise ValueError(f"--out {out}: name the Markdown table, e.g. results.md (.csv, .jsonl, .png go beside it)")
-    runs = [open_run(p, device, data, config.requery_frames) for p in run_paths]
+    runs = [open_run(p, device, data, config.requery_frames, config.noise_scale) for p in run_paths]
     labels = [r.label for r in runs]
     if len(set(labels)) != len(labels):
         raise ValueError(f"a run is given twice: {', '.join(str(p) for p in run_paths)}")

@@ -155,10 +155,13 @@ def planned_positions(env: WristEnv) -> np.ndarray:
 
 class PolicyPilot:
     """A trained policy: each decision is one `sample_actions` call (10 Euler steps, prefix cached); the flow
-    noise is drawn from a generator seeded by the episode seed."""
+    noise is drawn from a generator seeded by the episode seed and multiplied by `noise_scale` (ours: 0 starts
+    every flow at the Gaussian's mean, so one observation gives one action)."""
 
-    def __init__(self, model: EchoPolicy, instruction: str, device: torch.device | str = "cpu"):
+    def __init__(self, model: EchoPolicy, instruction: str, device: torch.device | str = "cpu",
+                 noise_scale: float = 1.0):
         self.model, self.instruction, self.device = model.eval(), instruction, torch.device(device)
+        self.noise_scale = noise_scale
         self.config = model.config
         self._generator = torch.Generator()
 
@@ -174,7 +177,8 @@ class PolicyPilot:
                                                                                    p["gripper"]),
                           moment.positions, volume)
         batch = {k: torch.from_numpy(np.asarray(v))[None].to(self.device) for k, v in obs.items()}
-        noise = torch.randn(1, self.config.horizon, 10, generator=self._generator).to(self.device)
+        noise = self.noise_scale * torch.randn(1, self.config.horizon, 10, generator=self._generator)
+        noise = noise.to(self.device)
         return self.model.sample_actions(batch, noise=noise)[0].cpu().double().numpy()
 
     def next_waypoint(self, moment: Moment, env: WristEnv, previous: Waypoint | None) -> Waypoint | None:

@@ -114,6 +114,15 @@ def test_policy_pilot_keystep_and_chunk_loops(env):
     again.begin(env, SEED)
     assert np.array_equal(first.actions(rollout.moments[1]), again.actions(rollout.moments[1]))  # seeded noise
 
+    def act(noise_scale: float, seed: int) -> np.ndarray:
+        pilot = PolicyPilot(model, env.task.instruction, noise_scale=noise_scale)
+        pilot.begin(env, seed)
+        return pilot.actions(m)
+
+    assert not np.array_equal(act(1.0, SEED), act(1.0, SEED + 1))  # sampled: the episode seed matters
+    assert np.array_equal(act(0.0, SEED), act(0.0, SEED + 1))  # from the Gaussian's mean: one action per moment
+    assert not np.array_equal(act(0.0, SEED), act(0.5, SEED))
+
     chunk_model = EchoPolicy(small_config("full", "chunk", horizon=4))
     chunk_pilot = Recording(PolicyPilot(chunk_model, env.task.instruction))
     progress.clear()
@@ -250,7 +259,7 @@ def test_echo_eval_writes_tables_sheet_and_resumes(policy_run, tmp_path):
     assert missing.exit_code == 1 and missing.output.startswith("error:") and "Traceback" not in missing.output
 
 
-def test_echo_eval_requery_rows_are_named_and_logged_apart(policy_run, tmp_path):
+def test_echo_eval_requery_and_noise_rows_are_named_and_logged_apart(policy_run, tmp_path):
     out = tmp_path / "results.md"
     plain = EvalConfig(tasks=("laptop",), evs=(0.0,), episodes=1, seed=1000, max_frames=6, baselines=False)
     assert evaluate([policy_run], plain, out, progress=False).new == 1
@@ -259,8 +268,13 @@ def test_echo_eval_requery_rows_are_named_and_logged_apart(policy_run, tmp_path)
     rows = [json.loads(ln)["row"] for ln in out.with_suffix(".jsonl").read_text().splitlines()]
     assert len(rows) == 2 and rows[1] == rows[0].replace(")", ", asked every 2 steps)")
     assert "asked every 2 steps" in out.read_text()
+    assert evaluate([policy_run], replace(plain, noise_scale=0.0), out, progress=False).new == 1
+    rows = [json.loads(ln)["row"] for ln in out.with_suffix(".jsonl").read_text().splitlines()]
+    assert len(rows) == 3 and rows[2] == rows[0].replace(")", ", noise x0)")
     with pytest.raises(ValueError, match="--requery-frames"):
         replace(plain, requery_frames=-1)
+    with pytest.raises(ValueError, match="--noise-scale"):
+        replace(plain, noise_scale=-0.5)
 
 
 def test_echo_eval_logs_an_episode_mujoco_stopped_and_counts_it(policy_run, tmp_path, monkeypatch):
