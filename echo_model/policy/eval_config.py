@@ -12,8 +12,8 @@ class EvalConfig:
     """tasks, evs: the columns. episodes per cell, seeded from `seed`. max_frames: step budget when the runs hold
     no demos of a task (otherwise closed_loop.BUDGET_MARGIN x their longest). requery_frames: re-ask keystep
     policies within a segment (rollout.run_keysteps). noise_scale: the policies' flow noise (rollout.PolicyPilot).
-    baselines: add the planner and mean rows. pool_seeds: one
-    table row per recipe, pooling the runs that differ only in their training seed."""
+    baselines: add the planner and mean rows. pool_seeds: one table row per recipe, pooling the runs that differ
+    only in their training seed."""
 
     tasks: tuple[str, ...]
     evs: tuple[float, ...] = field(default=(0.0, -4.0), metadata={
