@@ -127,6 +127,14 @@ class PolicyConfig:
     freeze_encoder: bool = field(default=False, metadata={
         "help": "keep the event encoder at its pretrained weights while the policy trains (ours; the paper trains "
                 "it jointly)"})
+    # Ours: on a few demonstrations the state alone tells the policy where along a demonstrated path the arm is, and
+    # it answers from that rather than from the image (bench/state_or_image.py); noise on the state's pose leaves
+    # the image as the precise source. The actions stay relative to the true pose.
+    state_noise_m: float = field(default=0.0, metadata={
+        "help": "training: std (m) of Gaussian noise added to the state's eef position (ours; 0: none)"})
+    state_noise_rot: float = field(default=0.0, metadata={
+        "help": "training: std of Gaussian noise added to each entry of the state's 6D rotation, about radians "
+                "(ours; 0: none)"})
     chunk_event_intervals: int = 16  # chunk mode: the event window is the last 16 RGB intervals (Sec. V-D)
     # Keystep mode, ours (the paper samples keystep frames only): every frame is a sample whose target is the next
     # keystep, with the events since the last keystep, so a policy sees the in-between states it reaches in closed
@@ -155,6 +163,9 @@ class PolicyConfig:
         if not 0.0 <= self.event_drop < 1.0 - self.rgb_drop:
             raise ValueError(f"--event-drop must be in [0, 1 - rgb_drop = {1.0 - self.rgb_drop:g}) so that every "
                              f"sample keeps its RGB or its events, got {self.event_drop}")
+        if self.state_noise_m < 0 or self.state_noise_rot < 0:
+            raise ValueError(f"--state-noise-m and --state-noise-rot must be >= 0, got {self.state_noise_m}, "
+                             f"{self.state_noise_rot}")
         if self.foresight.target_grid > self.encoder.grid or self.encoder.grid % self.foresight.target_grid:
             raise ValueError(f"foresight grid {self.foresight.target_grid} must divide the encoder grid {self.encoder.grid}")
 

@@ -288,8 +288,8 @@ class EchoPolicy(nn.Module):
         return min(1.0, c.action_weight_start + (1.0 - c.action_weight_start) * step / c.action_weight_ramp_steps)
 
     def compute_loss(self, batch: dict[str, torch.Tensor], step: int = 0) -> tuple[torch.Tensor, dict]:
-        """L = w(step) L_action + lambda_f L_foresight. Returns (L, terms detached). Draws the flow noise, tau and
-        the RGB pad mask from torch's global generator (seeded by the training loop)."""
+        """L = w(step) L_action + lambda_f L_foresight. Returns (L, terms detached). Draws the flow noise, tau,
+        the RGB pad mask and the state noise from torch's global generator (seeded by the training loop)."""
         c, v = self.config, self.config.variant
         actions = self._normalize_actions(batch["actions"])
         b = actions.shape[0]
@@ -303,8 +303,12 @@ class EchoPolicy(nn.Module):
             image_keep = u >= c.rgb_drop
             event_keep = (u < c.rgb_drop) | (u >= c.rgb_drop + c.event_drop) if c.event_drop else None
 
+        state = batch["state"]
+        if self.training and (c.state_noise_m or c.state_noise_rot):
+            scale = state.new_tensor([c.state_noise_m] * 3 + [c.state_noise_rot] * 6 + [0.0])
+            state = state + scale * torch.randn_like(state)
         prefix, p_mask, p_starts = self.embed_prefix(batch, image_keep, event_keep)
-        suffix, s_mask, s_starts = self.embed_suffix(batch["state"], x_tau, tau)
+        suffix, s_mask, s_starts = self.embed_suffix(state, x_tau, tau)
         mask = make_attn_mask(torch.cat([p_mask, s_mask], dim=1), torch.cat([p_starts, s_starts]))
         xs = [prefix, suffix]
         for layer in self.layers:

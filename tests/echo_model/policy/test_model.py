@@ -286,3 +286,26 @@ def test_one_draw_drops_the_rgb_or_the_events_never_both():
         small_config("full", rgb_drop=0.3, event_drop=0.7)
     with pytest.raises(ValueError, match="no event tokens to drop"):
         policy_config("tiny", "rgb", event_drop=0.2)
+
+
+def test_state_noise_moves_the_pose_entries_in_training_only():
+    torch.manual_seed(2)
+    model = EchoPolicy(small_config("rgb", state_noise_m=0.01, state_noise_rot=0.1))
+    batch = random_batch(model.config, b=4000)
+    seen = []
+
+    def capture(state, x_tau, tau):
+        seen.append(state)
+        raise StopIteration
+
+    model.embed_suffix = capture
+    for training in (True, False):
+        model.train(training)
+        with pytest.raises(StopIteration):
+            model.compute_loss(batch)
+    noise = seen[0] - batch["state"]
+    assert abs(noise[:, :3].std().item() - 0.01) < 0.0005 and abs(noise[:, 3:9].std().item() - 0.1) < 0.005
+    assert abs(noise[:, :9].mean().item()) < 0.002 and torch.equal(noise[:, 9], torch.zeros(4000))  # fingers exact
+    assert torch.equal(seen[1], batch["state"])  # no noise outside training
+    with pytest.raises(ValueError, match="--state-noise-m"):
+        small_config("rgb", state_noise_m=-0.01)
