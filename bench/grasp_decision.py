@@ -23,17 +23,23 @@ BINS_MM = (0, 10, 20, 40, 80, 160)
 OPEN = 0.9  # gripper opening in [0, 1]: above this the fingers have not started to close
 
 
+def first_closing_keystep(tables) -> int | None:
+    """The first keystep that closes the gripper after an open one (the grasp), or None."""
+    closing = np.flatnonzero((tables.keystep_gripper[1:] > 0) & (tables.keystep_gripper[:-1] < 0)) + 1
+    return int(closing[0]) if len(closing) else None
+
+
 def grasp_distances(samples: PolicySamples) -> tuple[np.ndarray, np.ndarray]:
     """(stream positions, distance to the grasp pose in mm) of the open-finger dense samples before each episode's
     first closing keystep (shuffle=False: position = index)."""
     positions, distances = [], []
     for p, (d, e, f) in enumerate(samples.index.tolist()):
         t = samples.tables[(d, e)]
-        closing = np.flatnonzero((t.keystep_gripper[1:] > 0) & (t.keystep_gripper[:-1] < 0)) + 1
-        if not len(closing) or f > t.keystep_frame[closing[0]] or t.gripper[f] <= OPEN:
+        closing = first_closing_keystep(t)
+        if closing is None or f > t.keystep_frame[closing] or t.gripper[f] <= OPEN:
             continue
         positions.append(p)
-        distances.append(1000 * np.linalg.norm(t.eef_pos[f] - t.target_pos[closing[0]]))
+        distances.append(1000 * np.linalg.norm(t.eef_pos[f] - t.target_pos[closing]))
     return np.asarray(positions, np.int64), np.asarray(distances)
 
 

@@ -25,10 +25,10 @@ from echo_model.policy.conventions import observation, state_vector
 from echo_model.policy.eval_config import EvalConfig
 from echo_model.policy.rollout import MAX_KEYSTEP_QUERIES, PolicyPilot, run_keysteps
 from echo_model.policy.samples import EpisodeTables
+from grasp_decision import OPEN, first_closing_keystep
 from train_scenes import PlannerFirst
 
 DRAWS = 16
-OPEN = 0.9  # gripper opening above which the fingers have not started to close
 
 
 class UntilNear:
@@ -83,7 +83,9 @@ def main() -> None:
     print(f"{'seed':>20s} {'loop mm':>8s} {'demo mm':>8s} " + " ".join(f"{c:>24s}" for c in combos))
     for episode, seed in enumerate(seeds):
         tables = EpisodeTables.read(dataset.episode(episode))
-        closing = int(np.flatnonzero((tables.keystep_gripper[1:] > 0) & (tables.keystep_gripper[:-1] < 0))[0] + 1)
+        closing = first_closing_keystep(tables)
+        if closing is None:
+            ap.error(f"{a.data}: episode {episode} has no keystep that closes the gripper; use a task with a grasp")
         grasp = tables.target_pos[closing]
         probe = UntilNear(PolicyPilot(run.model, task.instruction), grasp, a.near / 1000)
         run_keysteps(env, PlannerFirst(probe), setup, seed, MAX_KEYSTEP_QUERIES, budget)
