@@ -39,11 +39,10 @@ from echo_data.api import EchoEpisode
 from echo_data.events.voxelize import VOXEL_BINS
 from echo_data.events.windows import recent_intervals_window
 from echo_data.loader import EpisodeCache, EpisodeSelection, StreamOrder
-from echo_data.sim.geometry import rotation_angle
 from echo_data.sim.planner import REACH_ROT_TOL_RAD, REACH_TOL_M
 from echo_data.store import DatasetError
 from echo_model.policy.config import PolicyConfig
-from echo_model.policy.conventions import observation, pose_action, quat_to_matrix, state_vector
+from echo_model.policy.conventions import observation, pose_action, state_vector
 
 FINGERS_SETTLED = 0.02  # gripper opening in [0, 1]: fingers this close to a keystep's opening have stopped moving
 
@@ -102,9 +101,9 @@ def reached(tables: EpisodeTables, frame: int, k: int) -> bool:
     tolerances of k's target pose (REACH_TOL_M, REACH_ROT_TOL_RAD) and fingers within FINGERS_SETTLED of their
     opening at k's frame."""
     near = np.linalg.norm(tables.eef_pos[frame] - tables.target_pos[k]) <= REACH_TOL_M
-    turn = quat_to_matrix(tables.eef_quat[frame]).T @ quat_to_matrix(tables.target_quat[k])
+    turn = 2.0 * np.arccos(min(1.0, abs(float(np.dot(tables.eef_quat[frame], tables.target_quat[k])))))  # rad
     fingers = abs(tables.gripper[frame] - tables.gripper[tables.keystep_frame[k]]) <= FINGERS_SETTLED
-    return bool(near and rotation_angle(turn) <= REACH_ROT_TOL_RAD and fingers)
+    return bool(near and turn <= REACH_ROT_TOL_RAD and fingers)
 
 
 def target_keystep(config: PolicyConfig, tables: EpisodeTables, frame: int) -> int:
