@@ -7,13 +7,16 @@ kept or pad-masked (the mask training's RGB drop uses); and, with everything as 
 of attention the last action token gives each prefix segment (image, event, language, context, foresight) per layer,
 averaged over heads, flow steps and samples. Same samples and the same flow noise in every mode; `--noise-scale S`
 multiplies that noise (as `echo-eval run --noise-scale`; 0: every flow starts at the Gaussian's mean).
+`--keystep-frames` measures a `--dense-keysteps` run on keystep frames only (the paper's samples, the moments at
+which echo-eval's keystep loop asks), instead of on every frame its training sampled.
 
     python bench/event_use.py runs/rgb runs/rgb+event runs/full --data val/*_ev-4 [--batches 20] [--noise-scale S]
-        [--out use.json]
+        [--keystep-frames] [--out use.json]
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
 import numpy as np
@@ -96,6 +99,7 @@ def main() -> None:
     ap.add_argument("--data", nargs="+", required=True, help="datasets none of the runs trained on")
     ap.add_argument("--batches", type=int, default=20, help=f"batches of {BATCH} samples per mode")
     ap.add_argument("--noise-scale", type=float, default=1.0, help="flow noise x S (0: from the Gaussian's mean)")
+    ap.add_argument("--keystep-frames", action="store_true", help="samples at keystep frames only")
     ap.add_argument("--out", help="write the report as JSON here")
     a = ap.parse_args()
     torch.set_num_threads(1)
@@ -104,7 +108,8 @@ def main() -> None:
     report = {}
     for run in a.runs:
         model, _ = load_policy(run)
-        samples = PolicySamples(EpisodeSelection.all(a.data), model.config, seed=0, shuffle=True)
+        config = dataclasses.replace(model.config, dense_keysteps=False) if a.keystep_frames else model.config
+        samples = PolicySamples(EpisodeSelection.all(a.data), config, seed=0, shuffle=True)
         batches = min(a.batches, len(samples) // BATCH)
         modes = MODES if model.config.variant.events else MODES[:1]
         report[run] = {}

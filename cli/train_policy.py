@@ -16,8 +16,8 @@ def register(app: typer.Typer) -> None:
     @app.command()
     @config_flags(TrainConfig, "policy")
     @config_flags(PolicyConfig, "policy", "model",
-                  names=("variant", "mode", "dense_keysteps", "event_drop", "freeze_encoder", "state_noise_m",
-                         "state_noise_rot"), into="model_overrides")
+                  names=("variant", "mode", "dense_keysteps", "dense_last_segment", "event_drop", "freeze_encoder",
+                         "state_noise_m", "state_noise_rot"), into="model_overrides")
     def policy(
         datasets: list[Path] = typer.Argument(..., help="dataset directories (echo-data generate), one or more tasks"),
         out: Path = typer.Option(..., "--out", help="run directory: checkpoint, metrics.jsonl, held-out report"),

@@ -90,6 +90,10 @@ def open_run(path: Path, device: str, data: list[Path] | None = None, requery_fr
     model, step = load_policy(path, device)
     datasets = [EchoDataset(root) for root in resolve_datasets(path, record, data)]
     requery = requery_frames if model.config.mode == "keystep" else 0
+    if requery and model.config.dense_last_segment:
+        raise ValueError(f"--requery-frames: {path} trained with --dense-last-segment, whose samples between keysteps "
+                         f"hold the last whole segment's events, not those a re-ask would see; evaluate it without "
+                         f"--requery-frames")
     asked = f", asked every {requery} steps" if requery else ""
     noise = f", noise x{noise_scale:g}" if noise_scale != 1.0 else ""
     label = f"{Path(path).name} ({model.config.variant.name}, step {step}{asked}{noise})"

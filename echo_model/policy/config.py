@@ -142,6 +142,11 @@ class PolicyConfig:
     dense_keysteps: bool = field(default=False, metadata={"help": "keystep mode: every frame is a sample aimed at the "
                                                                   "next keystep (ours; the paper samples keystep "
                                                                   "frames only)"})
+    # Ours: between keysteps the events since the last keystep show the arm already moving toward the target, a cue
+    # the closed loop never has (it asks on arrival, holding the whole move that just ended).
+    dense_last_segment: bool = field(default=False, metadata={
+        "help": "dense keystep samples take the events of the last whole keystep segment before their frame (what "
+                "closed loop holds when it asks) instead of those since the last keystep (ours)"})
     flow_steps: int = 10  # Euler steps from tau = 1 to 0 at inference
     tau_beta: tuple[float, float] = (1.5, 1.0)  # pi0: tau = 0.001 + 0.999 * Beta(1.5, 1)
     # w(step) = min(1, w0 + (1 - w0) * step / ramp). The paper leaves w open; ours lets the foresight queries and
@@ -156,6 +161,9 @@ class PolicyConfig:
             raise ValueError(f"keystep mode predicts one next keystep (horizon 1), got horizon {self.horizon}")
         if self.dense_keysteps and self.mode != "keystep":
             raise ValueError("dense keystep samples exist in keystep mode only")
+        if self.dense_last_segment and not self.dense_keysteps:
+            raise ValueError("--dense-last-segment chooses the event window of dense keystep samples: add "
+                             "--dense-keysteps")
         if self.horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {self.horizon}")
         if not 0.0 <= self.rgb_drop < 1.0:

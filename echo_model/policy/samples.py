@@ -147,15 +147,20 @@ def sample_windows(config: PolicyConfig, tables: EpisodeTables, index: int) -> t
     """The observed event window and the future one (None when the episode ends first), [t0, t1) us.
 
     Keystep mode: the events since the last keystep before the sample's frame (at a keystep frame: its segment;
-    keystep 0: empty), and the window to the next keystep.
+    keystep 0: empty), or with `dense_last_segment` those of the last whole keystep segment at or before it (the
+    same at keystep frames; empty before keystep 1), and the window to the next keystep.
     """
-    t = tables.t_us
+    t, frames = tables.t_us, tables.keystep_frame
     f = sample_frame(config, tables, index)
     if config.mode == "keystep":
-        k = target_keystep(config, tables, f)
-        before = np.searchsorted(tables.keystep_frame, f, side="left") - 1  # last keystep strictly before f
-        start = int(t[tables.keystep_frame[before]]) if before >= 0 else int(t[f])
-        return (start, int(t[f])), (int(t[f]), int(t[tables.keystep_frame[k]]))
+        future = (int(t[f]), int(t[frames[target_keystep(config, tables, f)]]))
+        if config.dense_last_segment:
+            last = np.searchsorted(frames, f, side="right") - 1  # last keystep at or before f
+            observed = (int(t[frames[last - 1]]), int(t[frames[last]])) if last >= 1 else (int(t[f]), int(t[f]))
+            return observed, future
+        before = np.searchsorted(frames, f, side="left") - 1  # last keystep strictly before f
+        start = int(t[frames[before]]) if before >= 0 else int(t[f])
+        return (start, int(t[f])), future
     observed = recent_intervals_window(t, f, config.chunk_event_intervals)
     return observed, ((int(t[f]), int(t[f + config.horizon])) if f + config.horizon < len(t) else None)
 

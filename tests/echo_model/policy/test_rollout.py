@@ -277,6 +277,15 @@ def test_echo_eval_requery_and_noise_rows_are_named_and_logged_apart(policy_run,
         replace(plain, noise_scale=-0.5)
 
 
+def test_echo_eval_refuses_to_requery_a_last_segment_run(policy_run, tmp_path):
+    config = replace(small_config("no-pretrained-encoder"), dense_keysteps=True, dense_last_segment=True)
+    train = TrainConfig(steps=1, batch_size=2, workers=0, threads=1, warmup_steps=1, holdout=0.0)
+    train_policy([policy_run.parent / "ds"], tmp_path / "run", config, train, device="cpu", progress=False)
+    asked = EvalConfig(tasks=("laptop",), evs=(0.0,), episodes=1, seed=1000, max_frames=4, requery_frames=2)
+    with pytest.raises(ValueError, match="without --requery-frames"):
+        evaluate([tmp_path / "run"], asked, tmp_path / "results.md", progress=False)
+
+
 def test_echo_eval_logs_an_episode_mujoco_stopped_and_counts_it(policy_run, tmp_path, monkeypatch):
     step = WristEnv.control_step
 

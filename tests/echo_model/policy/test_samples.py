@@ -96,6 +96,30 @@ def test_dense_keystep_samples_aim_at_the_next_unreached_keystep(root):
         replace(policy_config("tiny", "full", "chunk"), dense_keysteps=True)
 
 
+def test_last_segment_windows_hold_the_last_whole_keystep_segment(root):
+    config = replace(policy_config("tiny", "full"), dense_keysteps=True, dense_last_segment=True)
+    since = PolicySamples(all_episodes(root), replace(config, dense_last_segment=False), shuffle=False)
+    samples = PolicySamples(all_episodes(root), config, shuffle=False)
+    ep = Dataset(root).episode(0)
+    frames, t = ep.keysteps.to_pydict()["frame"], ep.t_us
+    assert frames[0] == 0 and len(frames) >= 3
+    for f in range(frames[-1]):
+        item, other = samples[f], since[f]
+        last = max(i for i, kf in enumerate(frames) if kf <= f)  # the last keystep at or before f
+        window = (t[frames[last - 1]], t[frames[last]]) if last else (t[f], t[f])
+        np.testing.assert_array_equal(item["events"].numpy(), episode_volume(ep, *window))
+        if last == 0:
+            assert not item["events"].any()  # before keystep 1 the closed loop has seen no move yet
+        for key in ("actions", "future_events", "state", "rgb"):  # only the observed window differs
+            assert torch.equal(item[key], other[key]), key
+        if f in frames:  # at a keystep frame both windows are its segment
+            assert torch.equal(item["events"], other["events"])
+    between = [f for f in range(frames[-1]) if f not in frames and f > frames[1]]
+    assert between and any(not torch.equal(samples[f]["events"], since[f]["events"]) for f in between)
+    with pytest.raises(ValueError, match="add --dense-keysteps"):
+        replace(policy_config("tiny", "full"), dense_last_segment=True)
+
+
 def approach_then_grasp(turn_at_frame_9_rad: float = 0.0) -> EpisodeTables:
     """Keysteps at frames 0, 10, 14, 20: reach (0.1, 0, 0) open, close the fingers there, lift 10 cm closed. The
     eef is 15 mm short at frame 8, 5 mm at frame 9; the fingers close over frames 11-13 (1.0 -> 0.31, 0.30 at the
