@@ -12,10 +12,12 @@ reproduces echo-eval's episodes. The event count of every window is reported bes
 
     python bench/closed_loop_error.py runs/rgb runs/rgb+event runs/full --task laptop --task fridge --ev -4 \
         [--drivers planner runs/rgb ...] [--episodes 16] [--out error.json]
+    python bench/closed_loop_error.py --report error.json   # the summary of a saved run again
 
 Prints one line per driver x task x EV x judge: decisions scored, mean position error (mm) at the first decision
 (no events yet, the same for every driver) and at the later ones, the gripper agreement at the later ones, and the
-driver's successes.
+driver's successes; then per driver, over every task and EV, the later decisions' mean error of each judge and its
+paired difference from the first judge's on the same decisions (+- 1.96 standard errors).
 """
 from __future__ import annotations
 
@@ -71,15 +73,42 @@ class JudgedPilot:
         return waypoint_from_action(actions[self.driver], moment, env, previous)
 
 
+def summarize(report: list[dict]) -> None:
+    """Per driver, pooled over tasks and EVs: the decisions after the first, each judge's mean error (mm), its
+    paired difference from the first judge's, the median events per window and the driver's successes."""
+    judges = list(dict.fromkeys(r["judge"] for r in report))
+    for driver in dict.fromkeys(r["driver"] for r in report):
+        rows = [r for r in report if r["driver"] == driver and r["decision"] > 0]
+        moments = defaultdict(dict)
+        for r in rows:
+            moments[(r["task"], r["ev"], r["episode"], r["decision"])][r["judge"]] = r["error_mm"]
+        error = {j: np.array([m[j] for m in moments.values()]) for j in judges}
+        wins = {(r["task"], r["ev"], r["episode"]): r["driver_success"] for r in report if r["driver"] == driver}
+        line = f"driver {driver:22s} decisions {len(moments):4d} " + " ".join(
+            f"{j} {error[j].mean():6.1f}" for j in judges)
+        for j in judges[1:]:
+            diff = error[j] - error[judges[0]]
+            line += f" | {j} - first {diff.mean():+6.1f} +- {1.96 * diff.std(ddof=1) / np.sqrt(len(diff)):4.1f}"
+        events = np.median([r["events"] for r in rows if r["judge"] == judges[0]])
+        print(f"{line} | events/window median {events:.0f} | driver {sum(wins.values())}/{len(wins)}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("runs", nargs="+", help="echo-train policy runs to judge (keystep mode)")
+    ap.add_argument("runs", nargs="*", help="echo-train policy runs to judge (keystep mode)")
+    ap.add_argument("--report", help="print the summary of a JSON written by --out instead of rolling out")
     ap.add_argument("--drivers", nargs="+", default=None, help="'planner' and/or runs among the judged (default: all)")
-    ap.add_argument("--task", action="append", required=True)
-    ap.add_argument("--ev", action="append", type=float, required=True)
+    ap.add_argument("--task", action="append")
+    ap.add_argument("--ev", action="append", type=float)
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--out", help="write every record as JSON here")
     a = ap.parse_args()
+    if a.report:
+        with open(a.report) as f:
+            summarize(json.load(f))
+        return
+    if not (a.runs and a.task and a.ev):
+        ap.error("name the runs, at least one --task and one --ev (or --report FILE)")
     runs = {path: open_run(path, "cpu") for path in a.runs}
     drivers = a.drivers or ["planner", *a.runs]
     unknown = [d for d in drivers if d != "planner" and d not in runs]
@@ -113,6 +142,7 @@ def main() -> None:
                           f"gripper {grip[later].mean():.2f}  events/window median {np.median(events[later]):7.0f}  "
                           f"driver {wins}/{a.episodes}", flush=True)
         env.close()
+    summarize(report)
     if a.out:
         with open(a.out, "w") as f:
             json.dump(report, f)

@@ -108,7 +108,8 @@ def main() -> None:
     report = {}
     for run in a.runs:
         model, _ = load_policy(run)
-        config = dataclasses.replace(model.config, dense_keysteps=False) if a.keystep_frames else model.config
+        config = (dataclasses.replace(model.config, dense_keysteps=False, dense_last_segment=False) if a.keystep_frames
+                  else model.config)
         samples = PolicySamples(EpisodeSelection.all(a.data), config, seed=0, shuffle=True)
         batches = min(a.batches, len(samples) // BATCH)
         modes = MODES if model.config.variant.events else MODES[:1]
