@@ -7,7 +7,7 @@ and every row's mean is compared with the first row's on the same seeds (echo_mo
 
 Episodes are seeded from `--seed`: episode i uses `demo_seed(seed, i, 0)`, the rule `echo-data generate` uses, so
 seeds are held out from training by choosing another `--seed` than the datasets'; a seed that a run trained on is
-refused. The sensors are set up from the run's training datasets (event preset, camera, sampler) with the
+refused. The sensors are set up from the run's training demonstrations (event preset, camera, sampler) with the
 evaluated EV. Every finished episode is appended to the log (`<out>.jsonl` unless another is named) at once; a rerun
 skips what is there, and the tables (`<out>` Markdown, `<out>.csv`) and the contact sheet (`<out>.png`) are written
 from it. Each log line also says how far along the task's scripted plan the episode got ("plan_reached" waypoints
@@ -63,11 +63,15 @@ class PolicyRun:
     def training_seeds(self) -> set[int]:
         return {int(s) for ds in self.datasets for s in ds.episodes.column("seed").to_pylist()}
 
+    def demonstrations(self, task: str) -> list[EchoDataset]:
+        """The run's datasets other than stored rollouts (echo_model.policy.relabel), those of `task` if any."""
+        demos = [ds for ds in self.datasets if ds.meta["config"].get("source") != "rollout"] or self.datasets
+        return [ds for ds in demos if ds.meta["config"].get("task") == task] or demos
+
     def sensor_setup(self, task: str, ev: float) -> SensorSetup:
-        """The sensors of the run's dataset of `task` (else its first dataset), at exposure `ev`; the default event
-        preset for data that records no simulated sensors (synthetic or imported recordings)."""
-        matching = [ds for ds in self.datasets if ds.meta["config"].get("task") == task] or self.datasets
-        sensor = matching[0].meta["config"].get("sensor")
+        """The sensors of the run's demonstrations of `task` (else of its first dataset), at exposure `ev`; the
+        default event preset for data that records no simulated sensors (synthetic or imported recordings)."""
+        sensor = self.demonstrations(task)[0].meta["config"].get("sensor")
         if sensor is None:
             return SensorSetup.from_preset(ev, "default")
         return SensorSetup(ev=float(ev), event_preset=sensor["event_preset"], event=EventConfig(**sensor["event"]),
@@ -75,7 +79,8 @@ class PolicyRun:
                            sampler=AdaptiveSampler(**sensor["sampler"]))
 
     def step_budget(self, task: str, default: int) -> int:
-        frames = [int(n) for ds in self.datasets if ds.meta["config"].get("task") == task
+        """BUDGET_MARGIN x the longest demonstration of `task` (rollouts, which run to the budget, not counted)."""
+        frames = [int(n) for ds in self.demonstrations(task) if ds.meta["config"].get("task") == task
                   for n in ds.episodes.column("num_frames").to_pylist()]
         return math.ceil(BUDGET_MARGIN * max(frames)) if frames else default
 

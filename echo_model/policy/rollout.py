@@ -60,7 +60,8 @@ class Moment:
 class Rollout:
     """One closed-loop episode: success, control steps run, decisions taken, and for the contact sheet the RGB
     frame and window events at every decision. physics_error: the MuJoCo error that ended it ("" if none).
-    plan_reached, plan_closest_mm: how far along the task's scripted plan the eef got (`plan_progress`)."""
+    plan_reached, plan_closest_mm: how far along the task's scripted plan the eef got (`plan_progress`).
+    recording: everything the episode's sensors and state recorded (`OnlineEpisode`)."""
 
     seed: int
     success: bool
@@ -70,6 +71,7 @@ class Rollout:
     physics_error: str = ""
     plan_reached: int = 0
     plan_closest_mm: list[float] = field(default_factory=list)
+    recording: OnlineEpisode | None = None
 
 
 @contextlib.contextmanager
@@ -83,7 +85,8 @@ def _ends_on_physics_error(rollout: Rollout):
 
 class OnlineEpisode:
     """The environment and its wrist sensors for one episode: control steps render sub-frames into the sensors
-    exactly as `run_demo` does, and record the eef position of every frame."""
+    exactly as `run_demo` does, and record the proprioception of every frame (states, `env.proprio()`; positions,
+    their eef_pos) and the OSC action (7,) applied after it (actions)."""
 
     def __init__(self, env: WristEnv, setup: SensorSetup, seed: int):
         self.env = env
@@ -91,7 +94,9 @@ class OnlineEpisode:
         self.sensors = WristSensors(setup, env.resolution, SUBSTEP_US, seed)
         self.sensors.sample(env.render_wrist(), 0, True)
         self.frame = 0
-        self.positions = [env.proprio()["eef_pos"]]
+        self.states = [env.proprio()]
+        self.positions = [self.states[0]["eef_pos"]]
+        self.actions: list[np.ndarray] = []
 
     def step(self, action: np.ndarray) -> None:
         """Apply one 20 Hz OSC action (7,) and render its sub-frames."""
@@ -105,7 +110,9 @@ class OnlineEpisode:
 
         self.env.control_step(action, on_substep)
         self.frame += 1
-        self.positions.append(self.env.proprio()["eef_pos"])
+        self.actions.append(np.asarray(action))
+        self.states.append(self.env.proprio())
+        self.positions.append(self.states[-1]["eef_pos"])
 
     def moment(self, t0_us: int) -> Moment:
         """The observation now, with the events of [t0_us, now)."""
@@ -280,7 +287,7 @@ def run_keysteps(env: WristEnv, pilot, setup: SensorSetup, seed: int, max_querie
             previous, t_keystep = waypoint, moment.window_us[1]
             if on_decision is not None:
                 on_decision(episode.frame, rollout.queries)
-    rollout.frames = episode.frame
+    rollout.frames, rollout.recording = episode.frame, episode
     rollout.plan_reached, rollout.plan_closest_mm = plan_progress(plan_pos, np.asarray(episode.positions))
     return rollout
 
@@ -311,6 +318,6 @@ def run_chunks(env: WristEnv, pilot, setup: SensorSetup, seed: int, window_inter
                                              target.gripper))
             if on_decision is not None:
                 on_decision(episode.frame, rollout.queries)
-    rollout.frames = episode.frame
+    rollout.frames, rollout.recording = episode.frame, episode
     rollout.plan_reached, rollout.plan_closest_mm = plan_progress(plan_pos, np.asarray(episode.positions))
     return rollout

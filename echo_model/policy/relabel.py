@@ -1,0 +1,211 @@
+"""`echo-eval collect`: a policy's own closed-loop episodes stored as a dataset, every decision relabelled with the
+task's planner (DAgger's expert), so that training sees the frames and event windows the policy's own moves make.
+
+Episodes run echo-eval's keystep loop (`run_keysteps`: the run's sensors and step budget, the flow noise seeded by
+the episode seed; episode i uses `demo_seed(seed, i, 0)`). At decision d the planner's answer is the first waypoint
+of the scene's scripted plan (computed once the scene settled) that the eef has not reached in order (within 2 cm,
+echo-eval's `plan_progress`), taken back to the gripper change whose command the policy has not given yet.
+
+A stored episode holds the frames, state, actions and events as recorded, source "rollout". Its keysteps are the
+decision frames: keystep 0 at frame 0 with the start pose, keystep d + 1 at decision d + 1's frame (the end of the
+segment the policy drove) with the planner's answer at decision d as its target. So the keystep sample at decision
+d (its frame, the events since decision d - 1) is labelled with what the planner names there, and a dense sample
+between decisions with the answer at the decision before it. The keysteps end before the first decision with no
+answer (the plan done) or whose segment is empty (the policy named where the arm already was). The planner through
+this loop gives back `echo-data generate`'s episode (tests).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from echo_data.sim import DEFAULT_MAX_FRAMES
+from echo_data.sim.demo import demo_seed
+from echo_data.sim.env import FRAME_US, WristEnv
+from echo_data.sim.geometry import mat_to_quat
+from echo_data.sim.planner import GRIPPER_OPEN, Waypoint
+from echo_data.sim.tasks import TASKS, make_task
+from echo_data.store import DatasetWriter, Episode
+from echo_model.policy.closed_loop import PolicyRun, open_run
+from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, PolicyPilot, Rollout, plan_progress, planned_positions,
+                                       run_keysteps)
+
+SOURCE = "rollout"
+
+
+def planner_answer(plan: list[Waypoint], plan_pos: np.ndarray, positions: np.ndarray, command: float) -> int | None:
+    """Index of the waypoint the planner names next for an eef that went through `positions` (T, 3) (base frame,
+    m; plan_pos (K, 3) the plan's positions in the same frame) with gripper `command` (-1 open, +1 closed) last
+    given: the first not reached in order; when the last one reached asks for another gripper command, the gripper
+    change that starts it (a change in place counts as reached by position alone). None: the plan is done."""
+    reached, _ = plan_progress(plan_pos, positions)
+    if reached and plan[reached - 1].gripper != command:
+        while reached > 1 and plan[reached - 2].gripper == plan[reached - 1].gripper:
+            reached -= 1
+        reached -= 1
+    return reached if reached < len(plan) else None
+
+
+class RelabellingPilot:
+    """Drives with `pilot` and keeps, for every decision, the planner's answer there (`planner_answer`) and the
+    scene's plan as keystep targets in the base frame: targets[i] = (pos (3,), quat xyzw (4,), gripper, label)."""
+
+    def __init__(self, pilot):
+        self.pilot = pilot
+
+    def begin(self, env: WristEnv, seed: int) -> None:
+        self.pilot.begin(env, seed)
+        self.plan = list(env.task.plan(env))
+        self.plan_pos = planned_positions(env)
+        self.targets = []
+        for w in self.plan:
+            pos, rot = env.to_base(w.pos, w.rot)
+            self.targets.append((pos, mat_to_quat(rot), float(w.gripper), w.label))
+        self.answers: list[int | None] = []
+
+    def next_waypoint(self, moment, env: WristEnv, previous: Waypoint | None) -> Waypoint | None:
+        command = previous.gripper if previous is not None else GRIPPER_OPEN
+        self.answers.append(planner_answer(self.plan, self.plan_pos, moment.positions, command))
+        return self.pilot.next_waypoint(moment, env, previous)
+
+
+def relabelled_keysteps(rollout: Rollout, pilot: RelabellingPilot) -> list[tuple[int, np.ndarray, np.ndarray, float]]:
+    """(frame, target pos (3,), target quat (4,), gripper command) per keystep of the stored episode (module doc)."""
+    start = rollout.recording.states[0]
+    keysteps = [(0, start["eef_pos"], start["eef_quat"], GRIPPER_OPEN)]
+    frames = [m.frame for m in rollout.moments]
+    for d, answer in enumerate(pilot.answers):
+        if answer is None or d + 1 >= len(frames) or frames[d + 1] <= keysteps[-1][0]:
+            break
+        pos, quat, gripper, _ = pilot.targets[answer]
+        keysteps.append((frames[d + 1], pos, quat, gripper))
+    return keysteps
+
+
+def rollout_episode(rollout: Rollout, pilot: RelabellingPilot, episode: int, task: str, ev: float) -> Episode:
+    """The format v1 episode of a finished rollout (no MuJoCo error) with the planner's keysteps."""
+    rec = rollout.recording
+    states = rec.states
+    actions = rec.actions + [rec.actions[-1]]  # the last frame's command: the one it was reached with
+    keysteps = relabelled_keysteps(rollout, pilot)
+    return Episode(
+        episode=episode, task=task, instruction=make_task(task).instruction, ev=float(ev), seed=rollout.seed,
+        success=rollout.success, t_us=np.arange(len(states), dtype=np.int64) * FRAME_US, rgb=rec.sensors.rgb,
+        eef_pos=np.stack([s["eef_pos"] for s in states]).astype(np.float32),
+        eef_quat=np.stack([s["eef_quat"] for s in states]).astype(np.float32),
+        gripper=np.array([s["gripper"] for s in states], np.float32),
+        joints=np.stack([s["joints"] for s in states]).astype(np.float32),
+        action=np.stack(actions).astype(np.float32),
+        keystep_frame=np.array([k[0] for k in keysteps], np.int64),
+        keystep_target_pos=np.stack([k[1] for k in keysteps]).astype(np.float32),
+        keystep_target_quat=np.stack([k[2] for k in keysteps]).astype(np.float32),
+        keystep_gripper=np.array([k[3] for k in keysteps], np.float32),
+        events=rec.sensors.events, source=SOURCE,
+    )
+
+
+def dataset_config(run: PolicyRun, task: str, ev: float, seed: int) -> dict:
+    """The creation config of a rollout dataset (dataset.json): the run, the relabelling rule and the sensors and
+    simulator of the run's demonstrations of the task."""
+    source = run.demonstrations(task)[0].meta["config"]
+    setup = run.sensor_setup(task, ev)
+    return {
+        "source": SOURCE, "task": task, "instruction": make_task(task).instruction, "ev": float(ev), "seed": int(seed),
+        "policy": {"run": str(run.path), "label": run.label, "noise_scale": run.noise_scale},
+        "relabel": "planner: the scripted plan's first waypoint not reached in order within 2 cm "
+                   "(echo_model.policy.relabel)",
+        "sim": source.get("sim", {}),
+        "sensor": {"event_preset": setup.event_preset, "event": asdict(setup.event), "camera": asdict(setup.camera),
+                   "sampling": setup.sampling, "sampler": asdict(setup.sampler)},
+    }
+
+
+def collect_dir(out: Path, task: str, ev: float) -> Path:
+    """<out>/<task>_ev<ev>, e.g. rollouts/laptop_ev-4: one dataset per task and EV, like `echo-data generate`."""
+    return Path(out) / f"{task}_ev{float(ev):g}"
+
+
+@dataclass
+class CollectSummary:
+    """Counts of one collect run; `str()` is its one-line summary."""
+
+    out: Path
+    stored: int = 0
+    skipped: int = 0
+    successes: int = 0
+    keysteps: int = 0
+    physics_errors: int = 0
+    off_plan_mm: list[float] = field(default_factory=list)  # per relabelled keystep (_segment_end_off_plan_mm)
+    seconds: float = 0.0
+
+    def __str__(self) -> str:
+        off = (f", segments ending a median {np.median(self.off_plan_mm):.0f} mm from the planner's targets"
+               if self.off_plan_mm else "")
+        errors = f", {self.physics_errors} stopped by MuJoCo (not stored)" if self.physics_errors else ""
+        return (f"collected {self.stored} rollouts ({self.skipped} already there{errors}): {self.successes} "
+                f"successes, {self.keysteps} relabelled keysteps{off}, in {self.seconds:.0f} s -> {self.out}")
+
+
+def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], episodes: int, seed: int, out: Path,
+            device: str = "cpu", data: list[Path] | None = None, noise_scale: float = 1.0,
+            max_frames: int = DEFAULT_MAX_FRAMES, progress: bool = True) -> CollectSummary:
+    """Roll out the run's keystep policy `episodes` times per task and EV and store the relabelled episodes in
+    `collect_dir(out, task, ev)` (module doc); episodes already stored are skipped, so a rerun resumes. The step
+    budget is echo-eval's (1.5 x the run's longest demonstration of the task; `max_frames` without one)."""
+    started = time.perf_counter()
+    unknown = [t for t in tasks if t not in TASKS]
+    if not tasks or unknown:
+        raise ValueError(f"--task: unknown task(s) {', '.join(unknown) or '(none given)'}; choose from "
+                         f"{', '.join(TASKS)}")
+    if episodes < 1 or noise_scale < 0 or max_frames < 2:
+        raise ValueError(f"--episodes must be >= 1, --noise-scale >= 0 and --max-frames >= 2, got {episodes}, "
+                         f"{noise_scale} and {max_frames}")
+    run = open_run(run_path, device, data, noise_scale=noise_scale)
+    if run.model.config.mode != "keystep":
+        raise ValueError(f"{run_path}: collect relabels keystep decisions; this run acts in chunk mode")
+    summary = CollectSummary(Path(out))
+    writers, todo = {}, []
+    for task in tasks:
+        for ev in evs:
+            writer = writers[(task, ev)] = DatasetWriter(collect_dir(out, task, ev),
+                                                         dataset_config(run, task, ev, seed),
+                                                         rgb_size=run.rgb_size, event_size=run.rgb_size)
+            pending = set(writer.pending(list(range(episodes))))
+            summary.skipped += episodes - len(pending)
+            todo += [(task, ev, i) for i in range(episodes) if i in pending]
+    envs: dict[str, WristEnv] = {}
+    try:
+        for task, ev, i in tqdm(todo, desc="echo-eval collect", unit="episode", disable=not progress):
+            if task not in envs:
+                envs[task] = WristEnv(make_task(task), resolution=run.rgb_size[0])
+            env = envs[task]
+            pilot = RelabellingPilot(PolicyPilot(run.model, make_task(task).instruction, run.model.action_mean.device,
+                                                 run.noise_scale))
+            rollout = run_keysteps(env, pilot, run.sensor_setup(task, ev), demo_seed(seed, i, 0),
+                                   MAX_KEYSTEP_QUERIES, run.step_budget(task, max_frames))
+            if rollout.physics_error:
+                summary.physics_errors += 1
+                continue
+            ep = rollout_episode(rollout, pilot, i, task, ev)
+            writers[(task, ev)].write_shard([ep])
+            summary.stored += 1
+            summary.successes += int(rollout.success)
+            summary.keysteps += ep.num_keysteps - 1
+            summary.off_plan_mm += _segment_end_off_plan_mm(ep)
+    finally:
+        for env in envs.values():
+            env.close()
+    for writer in writers.values():
+        writer.finish()
+    summary.seconds = time.perf_counter() - started
+    return summary
+
+
+def _segment_end_off_plan_mm(ep: Episode) -> list[float]:
+    """Per relabelled keystep: how far (mm) from the planner's target the arm ended the segment the policy drove."""
+    return [float(np.linalg.norm(ep.eef_pos[f] - ep.keystep_target_pos[k])) * 1000
+            for k, f in enumerate(ep.keystep_frame[1:].tolist(), start=1)]
