@@ -4,7 +4,7 @@ task's planner (DAgger's expert), so that training sees the frames and event win
 Episodes run echo-eval's keystep loop (`run_keysteps`: the run's sensors and step budget, the flow noise seeded by
 the episode seed; episode i uses `demo_seed(seed, i, 0)`). At decision d the planner's answer is the first waypoint
 of the scene's scripted plan (computed once the scene settled) that the eef has not reached in order (within 2 cm,
-echo-eval's `plan_progress`), taken back to the gripper change whose command the policy has not given yet.
+echo-eval's `plan_progress`), taken back to a grasp or release whose command the policy has not given yet.
 
 A stored episode holds the frames, state, actions and events as recorded, source "rollout". Its keysteps are the
 decision frames: keystep 0 at frame 0 with the start pose, keystep d + 1 at decision d + 1's frame (the end of the
@@ -31,8 +31,8 @@ from echo_data.sim.planner import GRIPPER_OPEN, Waypoint
 from echo_data.sim.tasks import TASKS, make_task
 from echo_data.store import DatasetWriter, Episode
 from echo_model.policy.closed_loop import PolicyRun, open_run
-from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, PolicyPilot, Rollout, plan_progress, planned_positions,
-                                       run_keysteps)
+from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, PLAN_REACH_M, PolicyPilot, Rollout, plan_progress,
+                                       planned_positions, run_keysteps)
 
 SOURCE = "rollout"
 
@@ -40,13 +40,17 @@ SOURCE = "rollout"
 def planner_answer(plan: list[Waypoint], plan_pos: np.ndarray, positions: np.ndarray, command: float) -> int | None:
     """Index of the waypoint the planner names next for an eef that went through `positions` (T, 3) (base frame,
     m; plan_pos (K, 3) the plan's positions in the same frame) with gripper `command` (-1 open, +1 closed) last
-    given: the first not reached in order; when the last one reached asks for another gripper command, the gripper
-    change that starts it (a change in place counts as reached by position alone). None: the plan is done."""
+    given: the first not reached in order; when the last one reached holds the fingers otherwise, the gripper change
+    that set them so (a change in place counts as reached by position alone). A change at the plan's first waypoint
+    (the press tasks close the fingers before they move) is gone back to only while the eef is still there: it just
+    sets the fingers, and every later waypoint carries the command. None: the plan is done."""
     reached, _ = plan_progress(plan_pos, positions)
     if reached and plan[reached - 1].gripper != command:
-        while reached > 1 and plan[reached - 2].gripper == plan[reached - 1].gripper:
-            reached -= 1
-        reached -= 1
+        change = reached - 1
+        while change > 0 and plan[change - 1].gripper == plan[change].gripper:
+            change -= 1
+        if change > 0 or np.linalg.norm(positions[-1] - plan_pos[0]) <= PLAN_REACH_M:
+            reached = change
     return reached if reached < len(plan) else None
 
 

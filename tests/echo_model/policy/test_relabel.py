@@ -46,6 +46,11 @@ def test_planner_answer_is_the_first_waypoint_not_reached_and_waits_for_the_grip
     # passed "reach" 3 cm to the side: it is not reached, whatever came after
     beside = line + np.array([0.0, 0.03, 0.0])
     assert planner_answer(plan, pos, np.concatenate([line[:12], beside[12:]]), -1) == 1
+    # the press tasks close the fingers at the start: open fingers later are not sent back there
+    press = [_waypoint("close fingers", 0.0, 1), _waypoint("above", 0.1, 1), _waypoint("push", 0.2, 1)]
+    at = np.array([w.pos for w in press])
+    assert planner_answer(press, at, line[:1], -1) == 0 and planner_answer(press, at, line[:12], -1) == 2
+    assert planner_answer(press, at, line[:12], 1) == 2
 
 
 def test_the_planner_through_the_relabelling_loop_gives_back_the_generated_episode():
