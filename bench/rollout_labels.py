@@ -1,0 +1,73 @@
+"""What the planner's labels on stored rollouts say (`echo-eval collect`), and how their event windows compare.
+
+    python bench/rollout_labels.py rollouts/rgb+event-s0/laptop_ev-4 ... [--demos data/laptop_ev-4 ...]
+
+Per rollout dataset: the relabelled keysteps, how many name each plan waypoint, and the share named behind the
+plan: a waypoint earlier than one the eef had already come within 2 cm of (in any order) by the decision's frame.
+For every dataset given (rollouts and --demos): the median number of events per keystep segment.
+"""
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+
+import numpy as np
+
+from echo_data.api import EchoDataset
+from echo_data.sim.env import WristEnv
+from echo_data.sim.tasks import make_task
+from echo_model.policy.rollout import PLAN_REACH_M, planned_positions
+from echo_model.policy.samples import EpisodeTables
+
+
+def segment_events(ds: EchoDataset) -> float:
+    """Median events per keystep segment over the dataset's episodes."""
+    counts = []
+    for i in range(len(ds.episodes)):
+        ep = ds.episode(i)
+        bounds = np.searchsorted(ep.events().t, ep.t_us[ep.keysteps.column("frame").to_numpy()])
+        counts += np.diff(bounds).tolist()
+    return float(np.median(counts))
+
+
+def label_counts(ds: EchoDataset) -> tuple[int, Counter, int]:
+    """(relabelled keysteps, keysteps per plan waypoint label, keysteps named behind the plan)."""
+    task = ds.meta["config"]["task"]
+    env = WristEnv(make_task(task), resolution=ds.rgb_size[0])
+    labels, behind, total = Counter(), 0, 0
+    try:
+        for i in range(len(ds.episodes)):
+            ep = ds.episode(i)
+            env.reset_episode(int(ep.info["seed"]))
+            plan, plan_pos = list(env.task.plan(env)), planned_positions(env)
+            tables = EpisodeTables.read(ep)
+            for k in range(1, len(tables.keystep_frame)):
+                frame = tables.keystep_frame[k - 1]  # the decision whose answer is keystep k's target
+                answer = int(np.argmin(np.linalg.norm(plan_pos - tables.target_pos[k], axis=1)))
+                passed = [w for w, p in enumerate(plan_pos)
+                          if np.linalg.norm(tables.eef_pos[: frame + 1] - p, axis=1).min() <= PLAN_REACH_M]
+                labels[plan[answer].label] += 1
+                behind += int(bool(passed) and answer < max(passed))
+                total += 1
+    finally:
+        env.close()
+    return total, labels, behind
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("rollouts", nargs="+", help="datasets written by echo-eval collect")
+    parser.add_argument("--demos", nargs="*", default=[], help="demonstration datasets to compare the windows with")
+    args = parser.parse_args()
+    for root in args.rollouts:
+        ds = EchoDataset(root)
+        total, labels, behind = label_counts(ds)
+        named = ", ".join(f"{label} {n}" for label, n in labels.most_common())
+        print(f"{root}: {total} relabelled keysteps ({named}); behind the plan {behind / max(total, 1):.0%}; "
+              f"median events per segment {segment_events(ds):.0f}")
+    for root in args.demos:
+        print(f"{root}: median events per segment {segment_events(EchoDataset(root)):.0f}")
+
+
+if __name__ == "__main__":
+    main()
