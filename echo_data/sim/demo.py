@@ -128,17 +128,32 @@ def run_demo(env: WristEnv, seed: int, sink: SubframeSink | None = None,
         task=task.name,
         seed=int(seed),
         success=success,
-        t_us=np.arange(len(states), dtype=np.int64) * FRAME_US,
-        eef_pos=np.stack([s["eef_pos"] for s in states]).astype(np.float32),
-        eef_quat=np.stack([s["eef_quat"] for s in states]).astype(np.float32),
-        gripper=np.array([s["gripper"] for s in states], np.float32),
-        joints=np.stack([s["joints"] for s in states]).astype(np.float32),
+        **state_arrays(states),
         action=np.stack(actions).astype(np.float32),
-        keystep_frame=np.array([k[0] for k in keysteps], np.int64),
-        keystep_target_pos=np.stack([k[1] for k in keysteps]).astype(np.float32),
-        keystep_target_quat=np.stack([k[2] for k in keysteps]).astype(np.float32),
-        keystep_gripper=np.array([k[3] for k in keysteps], np.float32),
+        **keystep_arrays(keysteps),
         keystep_labels=[k[4] for k in keysteps],
         keystep_target_share=np.array(share, np.float32),
     )
 
+
+def state_arrays(states: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """One `WristEnv.proprio()` per 20 Hz frame as the episode arrays: t_us (F,) int64 from 0, eef_pos (F, 3),
+    eef_quat (F, 4), gripper (F,) and joints (F, 7) float32."""
+    return {
+        "t_us": np.arange(len(states), dtype=np.int64) * FRAME_US,
+        "eef_pos": np.stack([s["eef_pos"] for s in states]).astype(np.float32),
+        "eef_quat": np.stack([s["eef_quat"] for s in states]).astype(np.float32),
+        "gripper": np.array([s["gripper"] for s in states], np.float32),
+        "joints": np.stack([s["joints"] for s in states]).astype(np.float32),
+    }
+
+
+def keystep_arrays(keysteps: list[tuple]) -> dict[str, np.ndarray]:
+    """Keysteps (frame, target pos (3,), target quat (4,), gripper command, ...) as the episode arrays
+    keystep_frame (K,) int64, keystep_target_pos (K, 3), keystep_target_quat (K, 4), keystep_gripper (K,) float32."""
+    return {
+        "keystep_frame": np.array([k[0] for k in keysteps], np.int64),
+        "keystep_target_pos": np.stack([k[1] for k in keysteps]).astype(np.float32),
+        "keystep_target_quat": np.stack([k[2] for k in keysteps]).astype(np.float32),
+        "keystep_gripper": np.array([k[3] for k in keysteps], np.float32),
+    }

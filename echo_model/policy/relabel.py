@@ -24,8 +24,8 @@ import numpy as np
 from tqdm import tqdm
 
 from echo_data.sim import DEFAULT_MAX_FRAMES
-from echo_data.sim.demo import demo_seed
-from echo_data.sim.env import FRAME_US, WristEnv
+from echo_data.sim.demo import demo_seed, keystep_arrays, state_arrays
+from echo_data.sim.env import WristEnv
 from echo_data.sim.geometry import mat_to_quat
 from echo_data.sim.planner import GRIPPER_OPEN, Waypoint
 from echo_data.sim.tasks import TASKS, make_task
@@ -93,21 +93,11 @@ def relabelled_keysteps(rollout: Rollout, pilot: RelabellingPilot) -> list[tuple
 def rollout_episode(rollout: Rollout, pilot: RelabellingPilot, episode: int, task: str, ev: float) -> Episode:
     """The format v1 episode of a finished rollout (no MuJoCo error) with the planner's keysteps."""
     rec = rollout.recording
-    states = rec.states
     actions = rec.actions + [rec.actions[-1]]  # the last frame's command: the one it was reached with
-    keysteps = relabelled_keysteps(rollout, pilot)
     return Episode(
         episode=episode, task=task, instruction=make_task(task).instruction, ev=float(ev), seed=rollout.seed,
-        success=rollout.success, t_us=np.arange(len(states), dtype=np.int64) * FRAME_US, rgb=rec.sensors.rgb,
-        eef_pos=np.stack([s["eef_pos"] for s in states]).astype(np.float32),
-        eef_quat=np.stack([s["eef_quat"] for s in states]).astype(np.float32),
-        gripper=np.array([s["gripper"] for s in states], np.float32),
-        joints=np.stack([s["joints"] for s in states]).astype(np.float32),
-        action=np.stack(actions).astype(np.float32),
-        keystep_frame=np.array([k[0] for k in keysteps], np.int64),
-        keystep_target_pos=np.stack([k[1] for k in keysteps]).astype(np.float32),
-        keystep_target_quat=np.stack([k[2] for k in keysteps]).astype(np.float32),
-        keystep_gripper=np.array([k[3] for k in keysteps], np.float32),
+        success=rollout.success, rgb=rec.sensors.rgb, **state_arrays(rec.states),
+        action=np.stack(actions).astype(np.float32), **keystep_arrays(relabelled_keysteps(rollout, pilot)),
         events=rec.sensors.events, source=SOURCE,
     )
 
