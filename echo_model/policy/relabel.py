@@ -56,7 +56,7 @@ def planner_answer(plan: list[Waypoint], plan_pos: np.ndarray, positions: np.nda
 
 class RelabellingPilot:
     """Drives with `pilot` and keeps, for every decision, the planner's answer there (`planner_answer`) and the
-    scene's plan as keystep targets in the base frame: targets[i] = (pos (3,), quat xyzw (4,), gripper, label)."""
+    scene's plan as keystep targets in the base frame: targets[i] = (pos (3,), quat xyzw (4,), gripper)."""
 
     def __init__(self, pilot):
         self.pilot = pilot
@@ -68,7 +68,7 @@ class RelabellingPilot:
         self.targets = []
         for w in self.plan:
             pos, rot = env.to_base(w.pos, w.rot)
-            self.targets.append((pos, mat_to_quat(rot), float(w.gripper), w.label))
+            self.targets.append((pos, mat_to_quat(rot), float(w.gripper)))
         self.answers: list[int | None] = []
 
     def next_waypoint(self, moment, env: WristEnv, previous: Waypoint | None) -> Waypoint | None:
@@ -85,8 +85,7 @@ def relabelled_keysteps(rollout: Rollout, pilot: RelabellingPilot) -> list[tuple
     for d, answer in enumerate(pilot.answers):
         if answer is None or d + 1 >= len(frames) or frames[d + 1] <= keysteps[-1][0]:
             break
-        pos, quat, gripper, _ = pilot.targets[answer]
-        keysteps.append((frames[d + 1], pos, quat, gripper))
+        keysteps.append((frames[d + 1], *pilot.targets[answer]))
     return keysteps
 
 
@@ -177,7 +176,7 @@ def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], epis
             if task not in envs:
                 envs[task] = WristEnv(make_task(task), resolution=run.rgb_size[0])
             env = envs[task]
-            pilot = RelabellingPilot(PolicyPilot(run.model, make_task(task).instruction, run.model.action_mean.device,
+            pilot = RelabellingPilot(PolicyPilot(run.model, env.task.instruction, run.model.action_mean.device,
                                                  run.noise_scale))
             rollout = run_keysteps(env, pilot, run.sensor_setup(task, ev), demo_seed(seed, i, 0),
                                    MAX_KEYSTEP_QUERIES, run.step_budget(task, max_frames))
