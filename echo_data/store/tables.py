@@ -34,9 +34,8 @@ STEPS_SCHEMA = pa.schema(
         "joints": "arm joint positions, rad",
         "action": ("command applied after this frame; simulated demos and rollouts (source sim, rollout): 7 "
                    "floats, the OSC target position (3) m and orientation as an axis-angle vector (3) rad in the "
-                   "robot base frame, then the "
-                   "gripper command (1, -1 open / +1 closed); imported recordings (source mcap:...): 8 floats, the "
-                   "next frame's eef_pos (3), eef_quat (4) and gripper (1)"),
+                   "robot base frame, then the gripper command (1, -1 open / +1 closed); imported recordings "
+                   "(source mcap:...): 8 floats, the next frame's eef_pos (3), eef_quat (4) and gripper (1)"),
         "keystep": "index of the keystep segment this frame belongs to: the first keystep k with frame(k) >= frame",
     },
 )

@@ -85,8 +85,8 @@ def _ends_on_physics_error(rollout: Rollout):
 
 class OnlineEpisode:
     """The environment and its wrist sensors for one episode: control steps render sub-frames into the sensors
-    exactly as `run_demo` does, and record the proprioception of every frame (states, `env.proprio()`; positions,
-    their eef_pos) and the OSC action (7,) applied after it (actions)."""
+    exactly as `run_demo` does, and record the proprioception of every frame (states, `env.proprio()`) and the OSC
+    action (7,) applied after it (actions)."""
 
     def __init__(self, env: WristEnv, setup: SensorSetup, seed: int):
         self.env = env
@@ -95,7 +95,6 @@ class OnlineEpisode:
         self.sensors.sample(env.render_wrist(), 0, True)
         self.frame = 0
         self.states = [env.proprio()]
-        self.positions = [self.states[0]["eef_pos"]]
         self.actions: list[np.ndarray] = []
 
     def step(self, action: np.ndarray) -> None:
@@ -112,7 +111,11 @@ class OnlineEpisode:
         self.frame += 1
         self.actions.append(np.asarray(action))
         self.states.append(self.env.proprio())
-        self.positions.append(self.states[-1]["eef_pos"])
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(T, 3) eef position of every frame so far, base frame, m."""
+        return np.array([s["eef_pos"] for s in self.states])
 
     def moment(self, t0_us: int) -> Moment:
         """The observation now, with the events of [t0_us, now)."""
@@ -121,7 +124,7 @@ class OnlineEpisode:
         i0, i1 = np.searchsorted(events.t, [t0_us, t1], side="left")
         window = EventArrays(*(getattr(events, k)[i0:i1] for k in "txyp"))
         return Moment(self.frame, self.sensors.frames[-1], window, (int(t0_us), int(t1)), self.env.proprio(),
-                      np.asarray(self.positions))
+                      self.positions)
 
 
 def event_volume(moment: Moment, height: int, width: int) -> np.ndarray:
@@ -288,7 +291,7 @@ def run_keysteps(env: WristEnv, pilot, setup: SensorSetup, seed: int, max_querie
             if on_decision is not None:
                 on_decision(episode.frame, rollout.queries)
     rollout.frames, rollout.recording = episode.frame, episode
-    rollout.plan_reached, rollout.plan_closest_mm = plan_progress(plan_pos, np.asarray(episode.positions))
+    rollout.plan_reached, rollout.plan_closest_mm = plan_progress(plan_pos, episode.positions)
     return rollout
 
 
@@ -319,5 +322,5 @@ def run_chunks(env: WristEnv, pilot, setup: SensorSetup, seed: int, window_inter
             if on_decision is not None:
                 on_decision(episode.frame, rollout.queries)
     rollout.frames, rollout.recording = episode.frame, episode
-    rollout.plan_reached, rollout.plan_closest_mm = plan_progress(plan_pos, np.asarray(episode.positions))
+    rollout.plan_reached, rollout.plan_closest_mm = plan_progress(plan_pos, episode.positions)
     return rollout
