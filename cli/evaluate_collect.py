@@ -24,6 +24,9 @@ def register(app: typer.Typer) -> None:
                                                                     "echo-eval run"),
         max_frames: int = typer.Option(DEFAULT_MAX_FRAMES, "--max-frames", help="step budget for tasks the run "
                                        "has no demos of (otherwise 1.5x its longest demo, as echo-eval run)"),
+        relabel: str = typer.Option("progress", "--relabel", help="which plan waypoints count as done when the "
+                                    "planner names the next: progress (in order, or passed along the path, or "
+                                    "shown done by the scene's state) or in-order (reached in order within 2 cm)"),
         device: str = typer.Option("cpu", "--device", help="cpu, cuda or cuda:N"),
         data: list[Path] = typer.Option(None, "--data", help="where the run's datasets are now, if they moved since "
                                                             "training (matched by fingerprint); repeat for several"),
@@ -35,7 +38,7 @@ def register(app: typer.Typer) -> None:
         with user_errors():
             try:
                 summary = collect_rollouts(run, tuple(task), tuple(ev), episodes, seed, out, device,
-                                           data or None, noise_scale, max_frames)
+                                           data or None, noise_scale, max_frames, relabel)
             except ValueError as exc:
                 raise typer.BadParameter(str(exc)) from None
         typer.echo(str(summary))

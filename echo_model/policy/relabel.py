@@ -3,8 +3,11 @@ task's planner (DAgger's expert), so that training sees the frames and event win
 
 Episodes run echo-eval's keystep loop (`run_keysteps`: the run's sensors and step budget, the flow noise seeded by
 the episode seed; episode i uses `demo_seed(seed, i, 0)`). At decision d the planner's answer is the first waypoint
-of the scene's scripted plan (computed once the scene settled) that the eef has not reached in order (within 2 cm,
-echo-eval's `plan_progress`), taken back to a grasp or release whose command the policy has not given yet.
+of the scene's scripted plan (computed once the scene settled) not yet done, taken back to a grasp or release whose
+command the policy has not given yet. Which waypoints are done is the relabel rule (`RELABEL_RULES`):
+"in-order", those the eef reached in order within 2 cm (echo-eval's `plan_progress`); "progress", in order too, but
+a waypoint is also done once the eef came within 2 cm of the path leading on from it, and every waypoint the
+scene's state shows done is (`Task.waypoints_done`: a panel being pushed needs no approach).
 
 A stored episode holds the frames, state, actions and events as recorded, source "rollout". Its keysteps are the
 decision frames: keystep 0 at frame 0 with the start pose, keystep d + 1 at decision d + 1's frame (the end of the
@@ -32,48 +35,101 @@ from echo_data.sim.tasks import TASKS, make_task
 from echo_data.store import DatasetWriter, Episode
 from echo_model.policy.closed_loop import PolicyRun, open_run
 from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, PLAN_REACH_M, PolicyPilot, Rollout, plan_progress,
-                                       planned_positions, run_keysteps)
+                                       run_keysteps)
 
 SOURCE = "rollout"
 
 
-def planner_answer(plan: list[Waypoint], plan_pos: np.ndarray, positions: np.ndarray, command: float) -> int | None:
-    """Index of the waypoint the planner names next for an eef that went through `positions` (T, 3) (base frame,
-    m; plan_pos (K, 3) the plan's positions in the same frame) with gripper `command` (-1 open, +1 closed) last
-    given: the first not reached in order; when the last one reached holds the fingers otherwise, the gripper change
-    that set them so (a change in place counts as reached by position alone). A change at the plan's first waypoint
+@dataclass(frozen=True)
+class PlanPath:
+    """A scene's scripted plan in the base frame: pos (K, 3) m its waypoints, ahead (K, 3) m the first point of the
+    path after each (the next waypoint's first via point, or the next waypoint; the last waypoint's own)."""
+
+    plan: list[Waypoint]
+    pos: np.ndarray
+    ahead: np.ndarray
+
+    @classmethod
+    def of(cls, env: WristEnv) -> PlanPath:
+        plan = list(env.task.plan(env))
+        nxt = [(w.via[0] if w.via else w.pos) for w in plan[1:]] + [plan[-1].pos]
+        base = lambda p: env.to_base(np.asarray(p, float), np.eye(3))[0]  # noqa: E731
+        return cls(plan, np.array([base(w.pos) for w in plan]), np.array([base(p) for p in nxt]))
+
+
+def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (m) of each of points (T, 3) from the segment a-b (3,)."""
+    ab = b - a
+    t = np.clip((points - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
+
+
+def done_in_order(path: PlanPath, positions: np.ndarray, state_done: int) -> int:
+    """"in-order": the waypoints the eef (positions (T, 3), base frame, m) reached in order within 2 cm."""
+    return plan_progress(path.pos, positions)[0]
+
+
+def done_by_progress(path: PlanPath, positions: np.ndarray, state_done: int) -> int:
+    """"progress": in order, waypoint k is done at the first frame from waypoint k - 1's on where the eef is within
+    2 cm of the segment from k to the path's next point; at least `state_done` (`Task.waypoints_done`)."""
+    start = 0
+    for k in range(len(path.pos)):
+        within = np.flatnonzero(segment_distance(positions[start:], path.pos[k], path.ahead[k]) <= PLAN_REACH_M)
+        if not len(within):
+            return max(k, state_done)
+        start += int(within[0])
+    return len(path.pos)
+
+
+RELABEL_RULES = {"in-order": done_in_order, "progress": done_by_progress}
+
+
+def relabel_rule(name: str):
+    """The done-waypoints function of a rule in `RELABEL_RULES`."""
+    if name not in RELABEL_RULES:
+        raise ValueError(f"--relabel: unknown rule {name!r}; choose from {', '.join(RELABEL_RULES)}")
+    return RELABEL_RULES[name]
+
+
+def planner_answer(plan: list[Waypoint], done: int, eef_pos: np.ndarray, start_pos: np.ndarray,
+                   command: float) -> int | None:
+    """Index of the waypoint the planner names next once the first `done` of `plan` are done, for an eef at
+    `eef_pos` (3,) (the plan's first waypoint at `start_pos`, same frame, m) with gripper `command` (-1 open, +1
+    closed) last given: waypoint `done`, unless the last one done holds the fingers otherwise: then the gripper
+    change that set them so (a change in place is done by position alone). A change at the plan's first waypoint
     (the press tasks close the fingers before they move) is gone back to only while the eef is still there: it just
     sets the fingers, and every later waypoint carries the command. None: the plan is done."""
-    reached, _ = plan_progress(plan_pos, positions)
-    if reached and plan[reached - 1].gripper != command:
-        change = reached - 1
+    if done and plan[done - 1].gripper != command:
+        change = done - 1
         while change > 0 and plan[change - 1].gripper == plan[change].gripper:
             change -= 1
-        if change > 0 or np.linalg.norm(positions[-1] - plan_pos[0]) <= PLAN_REACH_M:
-            reached = change
-    return reached if reached < len(plan) else None
+        if change > 0 or np.linalg.norm(eef_pos - start_pos) <= PLAN_REACH_M:
+            done = change
+    return done if done < len(plan) else None
 
 
 class RelabellingPilot:
-    """Drives with `pilot` and keeps, for every decision, the planner's answer there (`planner_answer`) and the
-    scene's plan as keystep targets in the base frame: targets[i] = (pos (3,), quat xyzw (4,), gripper)."""
+    """Drives with `pilot` and keeps, for every decision, the planner's answer there (`planner_answer` after the
+    `rule`'s done waypoints) and the scene's plan as keystep targets in the base frame: targets[i] = (pos (3,),
+    quat xyzw (4,), gripper)."""
 
-    def __init__(self, pilot):
+    def __init__(self, pilot, rule: str = "progress"):
         self.pilot = pilot
+        self.done = relabel_rule(rule)
 
     def begin(self, env: WristEnv, seed: int) -> None:
         self.pilot.begin(env, seed)
-        self.plan = list(env.task.plan(env))
-        self.plan_pos = planned_positions(env)
+        self.path = PlanPath.of(env)
         self.targets = []
-        for w in self.plan:
+        for w in self.path.plan:
             pos, rot = env.to_base(w.pos, w.rot)
             self.targets.append((pos, mat_to_quat(rot), float(w.gripper)))
         self.answers: list[int | None] = []
 
     def next_waypoint(self, moment, env: WristEnv, previous: Waypoint | None) -> Waypoint | None:
         command = previous.gripper if previous is not None else GRIPPER_OPEN
-        self.answers.append(planner_answer(self.plan, self.plan_pos, moment.positions, command))
+        done = self.done(self.path, moment.positions, env.task.waypoints_done(env))
+        self.answers.append(planner_answer(self.path.plan, done, moment.positions[-1], self.path.pos[0], command))
         return self.pilot.next_waypoint(moment, env, previous)
 
 
@@ -101,7 +157,7 @@ def rollout_episode(rollout: Rollout, pilot: RelabellingPilot, episode: int, tas
     )
 
 
-def dataset_config(run: PolicyRun, task: str, ev: float, seed: int) -> dict:
+def dataset_config(run: PolicyRun, task: str, ev: float, seed: int, rule: str) -> dict:
     """The creation config of a rollout dataset (dataset.json): the run, the relabelling rule and the sensors and
     simulator of the run's demonstrations of the task."""
     source = run.demonstrations(task)[0].meta["config"]
@@ -109,8 +165,8 @@ def dataset_config(run: PolicyRun, task: str, ev: float, seed: int) -> dict:
     return {
         "source": SOURCE, "task": task, "instruction": make_task(task).instruction, "ev": float(ev), "seed": int(seed),
         "policy": {"run": str(run.path), "label": run.label, "noise_scale": run.noise_scale},
-        "relabel": "planner: the scripted plan's first waypoint not reached in order within 2 cm "
-                   "(echo_model.policy.relabel)",
+        "relabel": {"rule": rule, "answer": "the scripted plan's first waypoint not done, by the rule "
+                                              "(echo_model.policy.relabel)"},
         "sim": source.get("sim", {}),
         "sensor": {"event_preset": setup.event_preset, "event": asdict(setup.event), "camera": asdict(setup.camera),
                    "sampling": setup.sampling, "sampler": asdict(setup.sampler)},
@@ -145,9 +201,10 @@ class CollectSummary:
 
 def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], episodes: int, seed: int, out: Path,
             device: str = "cpu", data: list[Path] | None = None, noise_scale: float = 1.0,
-            max_frames: int = DEFAULT_MAX_FRAMES, progress: bool = True) -> CollectSummary:
+            max_frames: int = DEFAULT_MAX_FRAMES, rule: str = "progress", progress: bool = True) -> CollectSummary:
     """Roll out the run's keystep policy `episodes` times per task and EV and store the relabelled episodes in
-    `collect_dir(out, task, ev)` (module doc); episodes already stored are skipped, so a rerun resumes. The step
+    `collect_dir(out, task, ev)`, labelled by the relabel `rule` (module doc); episodes already stored are
+    skipped, so a rerun resumes. The step
     budget is echo-eval's (1.5 x the run's longest demonstration of the task; `max_frames` without one)."""
     started = time.perf_counter()
     unknown = [t for t in tasks if t not in TASKS]
@@ -157,6 +214,7 @@ def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], epis
     if episodes < 1 or noise_scale < 0 or max_frames < 2:
         raise ValueError(f"--episodes must be >= 1, --noise-scale >= 0 and --max-frames >= 2, got {episodes}, "
                          f"{noise_scale} and {max_frames}")
+    relabel_rule(rule)
     run = open_run(run_path, device, data, noise_scale=noise_scale)
     if run.model.config.mode != "keystep":
         raise ValueError(f"{run_path}: collect relabels keystep decisions; this run acts in chunk mode")
@@ -165,7 +223,7 @@ def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], epis
     for task in tasks:
         for ev in evs:
             writer = writers[(task, ev)] = DatasetWriter(collect_dir(out, task, ev),
-                                                         dataset_config(run, task, ev, seed),
+                                                         dataset_config(run, task, ev, seed, rule),
                                                          rgb_size=run.rgb_size, event_size=run.rgb_size)
             pending = set(writer.pending(list(range(episodes))))
             summary.skipped += episodes - len(pending)
@@ -177,7 +235,7 @@ def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], epis
                 envs[task] = WristEnv(make_task(task), resolution=run.rgb_size[0])
             env = envs[task]
             pilot = RelabellingPilot(PolicyPilot(run.model, env.task.instruction, run.model.action_mean.device,
-                                                 run.noise_scale))
+                                                 run.noise_scale), rule)
             rollout = run_keysteps(env, pilot, run.sensor_setup(task, ev), demo_seed(seed, i, 0),
                                    MAX_KEYSTEP_QUERIES, run.step_budget(task, max_frames))
             if rollout.physics_error:

@@ -72,6 +72,11 @@ class Task(ABC):
     def after_substep(self, sim) -> None:
         """Scripted effects between physics substeps (none by default)."""
 
+    def waypoints_done(self, env) -> int:
+        """How many of the plan's first waypoints the scene's state shows done, whatever path the eef took (a
+        panel already pushed past halfway needs no approach); 0 where the state says nothing of it (the default)."""
+        return 0
+
     @property
     def object_poses(self) -> dict[str, Frame2D]:
         """The sampled table poses of this episode, by object name."""

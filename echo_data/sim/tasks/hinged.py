@@ -55,6 +55,7 @@ class PushToCloseTask(Task):
     mid_deg: float = 50.0
     shut_deg: float = -4.0
     closed_within_deg: float = 10.0
+    moved_deg: float = 5.0  # turned this far from open, the panel is being pushed (waypoints_done)
     clearance: float = 0.06
     approach_lift: float = 0.04
     num_waypoints = 6
@@ -102,6 +103,14 @@ class PushToCloseTask(Task):
             Waypoint("press shut", shut, rot, GRIPPER_CLOSED, speed=0.12, tol=0.015, patience=10, via=arc_to_shut),
             Waypoint("retreat", retreat, rot, GRIPPER_CLOSED),
         ]
+
+    def waypoints_done(self, env) -> int:
+        """The panel at or past `mid_deg`: through "push panel" (4); turned `moved_deg` from open: through "touch
+        panel" (3), the fingers are on it."""
+        angle = self.angle_deg(env.sim)
+        if angle <= self.mid_deg:
+            return 4
+        return 3 if angle <= self.open_deg - self.moved_deg else 0
 
     def success(self, env) -> bool:
         return self.angle_deg(env.sim) <= self.closed_within_deg

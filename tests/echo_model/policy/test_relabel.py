@@ -12,8 +12,8 @@ from echo_data.sim.planner import Waypoint
 from echo_data.sim.tasks import make_task
 from echo_data.store.validate import validate_dataset
 from echo_model.policy.closed_loop import open_run
-from echo_model.policy.relabel import (RelabellingPilot, collect, collect_dir, planner_answer, relabelled_keysteps,
-                                       rollout_episode)
+from echo_model.policy.relabel import (RELABEL_RULES, PlanPath, RelabellingPilot, collect, collect_dir, planner_answer,
+                                       relabelled_keysteps, rollout_episode, segment_distance)
 from echo_model.policy.rollout import MAX_KEYSTEP_QUERIES, PlannerPilot, PolicyPilot, run_keysteps
 from echo_model.policy.samples import EpisodeTables, sample_state_actions
 from echo_model.policy.trainer import train_policy
@@ -30,36 +30,87 @@ def _waypoint(label: str, x: float, gripper: float) -> Waypoint:
     return Waypoint(label, np.array([x, 0.0, 0.0]), np.eye(3), gripper)
 
 
-def test_planner_answer_is_the_first_waypoint_not_reached_and_waits_for_the_gripper():
-    plan = [_waypoint("above", 0.1, -1), _waypoint("reach", 0.2, -1), _waypoint("grasp", 0.2, 1),
-            _waypoint("lift", 0.3, 1)]
+def _path(plan: list[Waypoint]) -> PlanPath:
     pos = np.array([w.pos for w in plan])
+    return PlanPath(plan, pos, np.concatenate([pos[1:], pos[-1:]]))
+
+
+def _answer(path: PlanPath, positions: np.ndarray, command: float, rule: str = "in-order",
+            state_done: int = 0) -> int | None:
+    done = RELABEL_RULES[rule](path, positions, state_done)
+    return planner_answer(path.plan, done, positions[-1], path.pos[0], command)
+
+
+def test_planner_answer_is_the_first_waypoint_not_reached_and_waits_for_the_gripper():
+    path = _path([_waypoint("above", 0.1, -1), _waypoint("reach", 0.2, -1), _waypoint("grasp", 0.2, 1),
+                  _waypoint("lift", 0.3, 1)])
     line = np.linspace([0, 0, 0], [0.3, 0, 0], 31)  # 1 cm per frame along x
-    assert planner_answer(plan, pos, line[:1], -1) == 0
-    assert planner_answer(plan, pos, line[:12], -1) == 1  # above reached at x = 0.10
+    assert _answer(path, line[:1], -1) == 0
+    assert _answer(path, line[:12], -1) == 1  # above reached at x = 0.10
     # at the grasp pose with open fingers: "grasp" (by position alone it counts as reached with "reach")
-    assert planner_answer(plan, pos, line[:21], -1) == 2
-    assert planner_answer(plan, pos, line[:21], 1) == 3  # fingers commanded closed: lift
+    assert _answer(path, line[:21], -1) == 2
+    assert _answer(path, line[:21], 1) == 3  # fingers commanded closed: lift
     # lifted without ever closing: back to the grasp
-    assert planner_answer(plan, pos, line, -1) == 2
-    assert planner_answer(plan, pos, line, 1) is None  # the plan is done
+    assert _answer(path, line, -1) == 2
+    assert _answer(path, line, 1) is None  # the plan is done
     # passed "reach" 3 cm to the side: it is not reached, whatever came after
     beside = line + np.array([0.0, 0.03, 0.0])
-    assert planner_answer(plan, pos, np.concatenate([line[:12], beside[12:]]), -1) == 1
+    assert _answer(path, np.concatenate([line[:12], beside[12:]]), -1) == 1
     # the press tasks close the fingers at the start: open fingers later are not sent back there
-    press = [_waypoint("close fingers", 0.0, 1), _waypoint("above", 0.1, 1), _waypoint("push", 0.2, 1)]
-    at = np.array([w.pos for w in press])
-    assert planner_answer(press, at, line[:1], -1) == 0 and planner_answer(press, at, line[:12], -1) == 2
-    assert planner_answer(press, at, line[:12], 1) == 2
+    press = _path([_waypoint("close fingers", 0.0, 1), _waypoint("above", 0.1, 1), _waypoint("push", 0.2, 1)])
+    assert _answer(press, line[:1], -1) == 0 and _answer(press, line[:12], -1) == 2
+    assert _answer(press, line[:12], 1) == 2
 
 
-def test_the_planner_through_the_relabelling_loop_gives_back_the_generated_episode():
+def test_segment_distance_is_the_distance_to_the_nearest_point_of_the_segment():
+    a, b = np.zeros(3), np.array([0.1, 0.0, 0.0])
+    points = np.array([[0.05, 0.03, 0.0], [-0.03, 0.04, 0.0], [0.13, 0.0, 0.04], [0.02, 0.0, 0.0]])
+    np.testing.assert_allclose(segment_distance(points, a, b), [0.03, 0.05, 0.05, 0.0], atol=1e-12)
+    np.testing.assert_allclose(segment_distance(points, a, a), np.linalg.norm(points, axis=1), atol=1e-12)
+
+
+def test_the_progress_rule_counts_waypoints_passed_along_the_path_and_the_scenes_state():
+    path = _path([_waypoint("close fingers", 0.0, 1), _waypoint("above", 0.1, 1), _waypoint("touch", 0.2, 1),
+                  _waypoint("push", 0.3, 1), _waypoint("shut", 0.4, 1)])
+    # the arm comes down on the line from "above" to "touch" 1.5 cm off it, never within 2 cm of "above"
+    onto = np.array([[0.0, 0.0, 0.0], [0.1, 0.04, 0.0], [0.15, 0.015, 0.0]])
+    assert _answer(path, onto, 1, "in-order") == 1  # back to "above"
+    assert _answer(path, onto, 1, "progress") == 2  # on towards "touch"
+    # 2.5 cm off the line is not on it
+    assert _answer(path, onto + [0.0, 0.01, 0.0], 1, "progress") == 1
+    # the scene says the panel is being pushed: "push" whatever the eef did, and the path still counts beyond
+    assert _answer(path, onto[:1], 1, "progress", state_done=3) == 3
+    assert _answer(path, onto[:1], 1, "in-order", state_done=3) == 1  # in order the state says nothing
+    along = np.linspace([0, 0, 0], [0.35, 0, 0], 36)
+    assert _answer(path, along, 1, "progress", state_done=3) == 4
+    assert _answer(path, np.linspace([0, 0, 0], [0.4, 0, 0], 41), 1, "progress") is None
+    with pytest.raises(ValueError, match="--relabel: unknown rule 'nope'; choose from in-order, progress"):
+        RelabellingPilot(PlannerPilot(), "nope")
+
+
+def test_a_hinged_panel_reports_its_approach_and_push_done_by_its_angle():
+    env = WristEnv(make_task("fridge"), resolution=RES)
+    try:
+        env.reset_episode(3)
+        task, q = env.task, env.sim.model.get_joint_qpos_addr(env.task.joint)
+        labels = [w.label for w in task.plan(env)]
+        for angle, done in ((task.open_deg, 0), (task.open_deg - 4, 0), (task.open_deg - 6, 3),
+                            (task.mid_deg + 1, 3), (task.mid_deg, 4), (20.0, 4)):
+            env.sim.data.qpos[q] = np.deg2rad(angle)
+            assert task.waypoints_done(env) == done
+            assert labels[done] == {0: "close fingers", 3: "push panel", 4: "press shut"}[done]
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("rule", ["in-order", "progress"])
+def test_the_planner_through_the_relabelling_loop_gives_back_the_generated_episode(rule):
     env = WristEnv(make_task("laptop"), resolution=RES)
     try:
         seed, setup = 11, SensorSetup.from_preset(-4.0, "default")
         sink = WristSensors(setup, RES, SUBSTEP_US, seed)
         demo = run_demo(env, seed, sink)
-        pilot = RelabellingPilot(PlannerPilot())
+        pilot = RelabellingPilot(PlannerPilot(), rule)
         rollout = run_keysteps(env, pilot, setup, seed, max_queries=100, max_frames=demo.num_frames + 10)
     finally:
         env.close()
