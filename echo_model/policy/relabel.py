@@ -52,9 +52,9 @@ class PlanPath:
     @classmethod
     def of(cls, env: WristEnv) -> PlanPath:
         plan = list(env.task.plan(env))
-        nxt = [(w.via[0] if w.via else w.pos) for w in plan[1:]] + [plan[-1].pos]
-        base = lambda p: env.to_base(np.asarray(p, float), np.eye(3))[0]  # noqa: E731
-        return cls(plan, np.array([base(w.pos) for w in plan]), np.array([base(p) for p in nxt]))
+        ahead = [(w.via[0] if w.via else w.pos) for w in plan[1:]] + [plan[-1].pos]
+        return cls(plan, np.array([env.to_base(w.pos, w.rot)[0] for w in plan]),
+                   np.array([env.to_base(np.asarray(p, float), np.eye(3))[0] for p in ahead]))
 
 
 def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -65,7 +65,8 @@ def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nda
 
 
 def done_in_order(path: PlanPath, positions: np.ndarray, state_done: int) -> int:
-    """"in-order": the waypoints the eef (positions (T, 3), base frame, m) reached in order within 2 cm."""
+    """"in-order": the waypoints the eef (positions (T, 3), base frame, m) reached in order within 2 cm; the
+    scene's state is not asked."""
     return plan_progress(path.pos, positions)[0]
 
 
