@@ -2,7 +2,8 @@
 
     python bench/rollout_labels.py rollouts/rgb+event-s0/laptop_ev-4 ... [--demos data/laptop_ev-4 ...]
 
-Per rollout dataset: the relabelled keysteps, how many name each plan waypoint, and the share named behind the
+Per rollout dataset: the relabelled keysteps, how many name each plan waypoint, what the "in-order" relabel rule
+would have named at the same decisions (from the stored eef path and gripper commands), and the share named behind the
 plan: a waypoint earlier than one the eef had already come within 2 cm of (in any order) by the decision's frame.
 For every dataset given (rollouts and --demos): the median number of events per keystep segment.
 """
@@ -15,7 +16,9 @@ import numpy as np
 
 from echo_data.api import EchoDataset
 from echo_data.sim.env import WristEnv
+from echo_data.sim.planner import GRIPPER_OPEN
 from echo_data.sim.tasks import make_task
+from echo_model.policy.relabel import PlanPath, done_in_order, planner_answer
 from echo_model.policy.rollout import PLAN_REACH_M, planned_positions
 from echo_model.policy.samples import EpisodeTables
 
@@ -30,28 +33,35 @@ def segment_events(ds: EchoDataset) -> float:
     return float(np.median(counts))
 
 
-def label_counts(ds: EchoDataset) -> tuple[int, Counter, int]:
-    """(relabelled keysteps, keysteps per plan waypoint label, keysteps named behind the plan)."""
+def label_counts(ds: EchoDataset) -> tuple[int, Counter, Counter, int]:
+    """(relabelled keysteps, keysteps per plan waypoint label, the same by the in-order rule, keysteps named behind
+    the plan)."""
     task = ds.meta["config"]["task"]
     env = WristEnv(make_task(task), resolution=ds.rgb_size[0])
-    labels, behind, total = Counter(), 0, 0
+    labels, in_order, behind, total = Counter(), Counter(), 0, 0
     try:
         for i in range(len(ds.episodes)):
             ep = ds.episode(i)
             env.reset_episode(int(ep.info["seed"]))
             plan, plan_pos = list(env.task.plan(env)), planned_positions(env)
+            path = PlanPath(plan, plan_pos, plan_pos)
             tables = EpisodeTables.read(ep)
+            actions = np.stack(ep.steps.column("action").to_pylist())
             for k in range(1, len(tables.keystep_frame)):
                 frame = tables.keystep_frame[k - 1]  # the decision whose answer is keystep k's target
                 answer = int(np.argmin(np.linalg.norm(plan_pos - tables.target_pos[k], axis=1)))
                 passed = [w for w, p in enumerate(plan_pos)
                           if np.linalg.norm(tables.eef_pos[: frame + 1] - p, axis=1).min() <= PLAN_REACH_M]
                 labels[plan[answer].label] += 1
+                command = float(actions[frame - 1, 6]) if frame else GRIPPER_OPEN
+                positions = tables.eef_pos[: frame + 1]
+                rule = planner_answer(plan, done_in_order(path, positions, 0), positions[-1], plan_pos[0], command)
+                in_order["done" if rule is None else plan[rule].label] += 1
                 behind += int(bool(passed) and answer < max(passed))
                 total += 1
     finally:
         env.close()
-    return total, labels, behind
+    return total, labels, in_order, behind
 
 
 def main() -> None:
@@ -61,9 +71,11 @@ def main() -> None:
     args = parser.parse_args()
     for root in args.rollouts:
         ds = EchoDataset(root)
-        total, labels, behind = label_counts(ds)
+        total, labels, in_order, behind = label_counts(ds)
         named = ", ".join(f"{label} {n}" for label, n in labels.most_common())
-        print(f"{root}: {total} relabelled keysteps ({named}); behind the plan {behind / max(total, 1):.0%}; "
+        rule = ", ".join(f"{label} {n}" for label, n in in_order.most_common())
+        print(f"{root}: {total} relabelled keysteps ({named}; in order: {rule}); behind the plan "
+              f"{behind / max(total, 1):.0%}; "
               f"median events per segment {segment_events(ds):.0f}")
     for root in args.demos:
         print(f"{root}: median events per segment {segment_events(EchoDataset(root)):.0f}")
