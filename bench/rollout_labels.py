@@ -19,7 +19,7 @@ from echo_data.sim.env import WristEnv
 from echo_data.sim.planner import GRIPPER_OPEN
 from echo_data.sim.tasks import make_task
 from echo_model.policy.relabel import PlanPath, done_in_order, planner_answer
-from echo_model.policy.rollout import PLAN_REACH_M, planned_positions
+from echo_model.policy.rollout import PLAN_REACH_M
 from echo_model.policy.samples import EpisodeTables
 
 
@@ -43,8 +43,8 @@ def label_counts(ds: EchoDataset) -> tuple[int, Counter, Counter, int]:
         for i in range(len(ds.episodes)):
             ep = ds.episode(i)
             env.reset_episode(int(ep.info["seed"]))
-            plan, plan_pos = list(env.task.plan(env)), planned_positions(env)
-            path = PlanPath(plan, plan_pos, plan_pos)
+            path = PlanPath.of(env)
+            plan, plan_pos = path.plan, path.pos
             tables = EpisodeTables.read(ep)
             actions = np.stack(ep.steps.column("action").to_pylist())
             for k in range(1, len(tables.keystep_frame)):
