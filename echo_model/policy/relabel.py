@@ -43,18 +43,22 @@ SOURCE = "rollout"
 @dataclass(frozen=True)
 class PlanPath:
     """A scene's scripted plan in the base frame: pos (K, 3) m its waypoints, ahead (K, 3) m the first point of the
-    path after each (the next waypoint's first via point, or the next waypoint; the last waypoint's own)."""
+    path after each (the next waypoint's first via point, or the next waypoint; the last waypoint's own), quat
+    (K, 4) xyzw the waypoints' orientations."""
 
     plan: list[Waypoint]
     pos: np.ndarray
     ahead: np.ndarray
+    quat: np.ndarray
 
     @classmethod
     def of(cls, env: WristEnv) -> PlanPath:
         plan = list(env.task.plan(env))
         ahead = [(w.via[0] if w.via else w.pos) for w in plan[1:]] + [plan[-1].pos]
-        return cls(plan, np.array([env.to_base(w.pos, w.rot)[0] for w in plan]),
-                   np.array([env.to_base(np.asarray(p, float), np.eye(3))[0] for p in ahead]))
+        poses = [env.to_base(w.pos, w.rot) for w in plan]
+        return cls(plan, np.array([pos for pos, _ in poses]),
+                   np.array([env.to_base(np.asarray(p, float), np.eye(3))[0] for p in ahead]),
+                   np.array([mat_to_quat(rot) for _, rot in poses]))
 
 
 def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -121,10 +125,8 @@ class RelabellingPilot:
     def begin(self, env: WristEnv, seed: int) -> None:
         self.pilot.begin(env, seed)
         self.path = PlanPath.of(env)
-        self.targets = []
-        for w in self.path.plan:
-            pos, rot = env.to_base(w.pos, w.rot)
-            self.targets.append((pos, mat_to_quat(rot), float(w.gripper)))
+        self.targets = [(pos, quat, float(w.gripper))
+                        for pos, quat, w in zip(self.path.pos, self.path.quat, self.path.plan)]
         self.answers: list[int | None] = []
 
     def next_waypoint(self, moment, env: WristEnv, previous: Waypoint | None) -> Waypoint | None:

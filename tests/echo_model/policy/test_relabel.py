@@ -32,7 +32,7 @@ def _waypoint(label: str, x: float, gripper: float) -> Waypoint:
 
 def _path(plan: list[Waypoint]) -> PlanPath:
     pos = np.array([w.pos for w in plan])
-    return PlanPath(plan, pos, np.concatenate([pos[1:], pos[-1:]]))
+    return PlanPath(plan, pos, np.concatenate([pos[1:], pos[-1:]]), np.tile([0.0, 0.0, 0.0, 1.0], (len(plan), 1)))
 
 
 def _answer(path: PlanPath, positions: np.ndarray, command: float, rule: str = "in-order",
