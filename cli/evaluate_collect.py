@@ -27,6 +27,8 @@ def register(app: typer.Typer) -> None:
         relabel: str = typer.Option("progress", "--relabel", help="which plan waypoints count as done when the "
                                     "planner names the next: progress (in order, or passed along the path, or "
                                     "shown done by the scene's state) or in-order (reached in order within 2 cm)"),
+        keep: str = typer.Option("all", "--keep", help="which rollouts to store: all, or failures (the "
+                                 "episodes the policy did not succeed in)"),
         device: str = typer.Option("cpu", "--device", help="cpu, cuda or cuda:N"),
         data: list[Path] = typer.Option(None, "--data", help="where the run's datasets are now, if they moved since "
                                                             "training (matched by fingerprint); repeat for several"),
@@ -38,7 +40,7 @@ def register(app: typer.Typer) -> None:
         with user_errors():
             try:
                 summary = collect_rollouts(run, tuple(task), tuple(ev), episodes, seed, out, device,
-                                           data or None, noise_scale, max_frames, relabel)
+                                           data or None, noise_scale, max_frames, relabel, keep)
             except ValueError as exc:
                 raise typer.BadParameter(str(exc)) from None
         typer.echo(str(summary))

@@ -15,7 +15,8 @@ segment the policy drove) with the planner's answer at decision d as its target.
 d (its frame, the events since decision d - 1) is labelled with what the planner names there, and a dense sample
 between decisions with the answer at the decision before it. The keysteps end before the first decision with no
 answer (the plan done) or whose segment is empty (the policy named where the arm already was). The planner through
-this loop gives back `echo-data generate`'s episode (tests).
+this loop gives back `echo-data generate`'s episode (tests). `keep="failures"` stores only the episodes the policy
+did not succeed in, so that training sees the planner's answers where the policy's own moves went wrong.
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ from echo_model.policy.rollout import (MAX_KEYSTEP_QUERIES, PLAN_REACH_M, Policy
                                        run_keysteps)
 
 SOURCE = "rollout"
+KEPT_ROLLOUTS = ("all", "failures")  # which rollouts collect stores (--keep)
 
 
 @dataclass(frozen=True)
@@ -160,9 +162,9 @@ def rollout_episode(rollout: Rollout, pilot: RelabellingPilot, episode: int, tas
     )
 
 
-def dataset_config(run: PolicyRun, task: str, ev: float, seed: int, rule: str) -> dict:
-    """The creation config of a rollout dataset (dataset.json): the run, the relabelling rule and the sensors and
-    simulator of the run's demonstrations of the task."""
+def dataset_config(run: PolicyRun, task: str, ev: float, seed: int, rule: str, keep: str) -> dict:
+    """The creation config of a rollout dataset (dataset.json): the run, the relabelling rule, which rollouts are
+    kept and the sensors and simulator of the run's demonstrations of the task."""
     source = run.demonstrations(task)[0].meta["config"]
     setup = run.sensor_setup(task, ev)
     return {
@@ -170,6 +172,7 @@ def dataset_config(run: PolicyRun, task: str, ev: float, seed: int, rule: str) -
         "policy": {"run": str(run.path), "label": run.label, "noise_scale": run.noise_scale},
         "relabel": {"rule": rule, "answer": "the scripted plan's first waypoint not done, by the rule "
                                               "(echo_model.policy.relabel)"},
+        "keep": keep,
         "sim": source.get("sim", {}),
         "sensor": {"event_preset": setup.event_preset, "event": asdict(setup.event), "camera": asdict(setup.camera),
                    "sampling": setup.sampling, "sampler": asdict(setup.sampler)},
@@ -189,6 +192,7 @@ class CollectSummary:
     stored: int = 0
     skipped: int = 0
     successes: int = 0
+    successes_dropped: int = 0  # rolled out but not stored (keep="failures")
     keysteps: int = 0
     physics_errors: int = 0
     off_plan_mm: list[float] = field(default_factory=list)  # per relabelled keystep (_segment_end_off_plan_mm)
@@ -198,17 +202,20 @@ class CollectSummary:
         off = (f", segments ending a median {np.median(self.off_plan_mm):.0f} mm from the planner's targets"
                if self.off_plan_mm else "")
         errors = f", {self.physics_errors} stopped by MuJoCo (not stored)" if self.physics_errors else ""
+        dropped = f" ({self.successes_dropped} not stored: --keep failures)" if self.successes_dropped else ""
         return (f"collected {self.stored} rollouts ({self.skipped} already there{errors}): {self.successes} "
-                f"successes, {self.keysteps} relabelled keysteps{off}, in {self.seconds:.0f} s -> {self.out}")
+                f"successes{dropped}, {self.keysteps} relabelled keysteps{off}, in {self.seconds:.0f} s -> {self.out}")
 
 
 def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], episodes: int, seed: int, out: Path,
             device: str = "cpu", data: list[Path] | None = None, noise_scale: float = 1.0,
-            max_frames: int = DEFAULT_MAX_FRAMES, rule: str = "progress", progress: bool = True) -> CollectSummary:
+            max_frames: int = DEFAULT_MAX_FRAMES, rule: str = "progress", keep: str = "all",
+            progress: bool = True) -> CollectSummary:
     """Roll out the run's keystep policy `episodes` times per task and EV and store the relabelled episodes in
-    `collect_dir(out, task, ev)`, labelled by the relabel `rule` (module doc); episodes already stored are
-    skipped, so a rerun resumes. The step
-    budget is echo-eval's (1.5 x the run's longest demonstration of the task; `max_frames` without one)."""
+    `collect_dir(out, task, ev)`, labelled by the relabel `rule` (module doc); `keep` "failures" stores only the
+    episodes that did not succeed. Episodes already stored are skipped, so a rerun resumes (successes that were not
+    kept are rolled out again). The step budget is echo-eval's (1.5 x the run's longest demonstration of the task;
+    `max_frames` without one)."""
     started = time.perf_counter()
     unknown = [t for t in tasks if t not in TASKS]
     if not tasks or unknown:
@@ -218,6 +225,8 @@ def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], epis
         raise ValueError(f"--episodes must be >= 1, --noise-scale >= 0 and --max-frames >= 2, got {episodes}, "
                          f"{noise_scale} and {max_frames}")
     relabel_rule(rule)
+    if keep not in KEPT_ROLLOUTS:
+        raise ValueError(f"--keep: unknown choice {keep!r}; choose from {', '.join(KEPT_ROLLOUTS)}")
     run = open_run(run_path, device, data, noise_scale=noise_scale)
     if run.model.config.mode != "keystep":
         raise ValueError(f"{run_path}: collect relabels keystep decisions; this run acts in chunk mode")
@@ -226,7 +235,7 @@ def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], epis
     for task in tasks:
         for ev in evs:
             writer = writers[(task, ev)] = DatasetWriter(collect_dir(out, task, ev),
-                                                         dataset_config(run, task, ev, seed, rule),
+                                                         dataset_config(run, task, ev, seed, rule, keep),
                                                          rgb_size=run.rgb_size, event_size=run.rgb_size)
             pending = set(writer.pending(list(range(episodes))))
             summary.skipped += episodes - len(pending)
@@ -244,10 +253,13 @@ def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], epis
             if rollout.physics_error:
                 summary.physics_errors += 1
                 continue
+            summary.successes += int(rollout.success)
+            if rollout.success and keep == "failures":
+                summary.successes_dropped += 1
+                continue
             ep = rollout_episode(rollout, pilot, i, task, ev)
             writers[(task, ev)].write_shard([ep])
             summary.stored += 1
-            summary.successes += int(rollout.success)
             summary.keysteps += ep.num_keysteps - 1
             summary.off_plan_mm += _segment_end_off_plan_mm(ep)
     finally:

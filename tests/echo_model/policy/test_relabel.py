@@ -174,3 +174,25 @@ def test_collect_stores_relabelled_rollouts_that_resume_validate_and_train(polic
     bad = runner.invoke(app, ["collect", str(policy_run), "--task", "nope", "--out", str(out)])
     assert bad.exit_code == 2 and "unknown task" in bad.output
 
+
+
+def test_collect_keep_failures_stores_only_the_episodes_that_did_not_succeed(policy_run, tmp_path, monkeypatch):  # noqa: F811
+    import echo_model.policy.relabel as relabel
+
+    def first_seed_succeeds(env, pilot, setup, seed, *args):
+        rollout = run_keysteps(env, pilot, setup, seed, *args)
+        rollout.success = seed == demo_seed(2000, 0, 0)
+        return rollout
+
+    monkeypatch.setattr(relabel, "run_keysteps", first_seed_succeeds)
+    out = tmp_path / "rollouts"
+    summary = collect(policy_run, ("laptop",), (0.0,), 2, 2000, out, max_frames=30, keep="failures", progress=False)
+    assert (summary.stored, summary.successes, summary.successes_dropped) == (1, 1, 1)
+    assert "1 successes (1 not stored: --keep failures)" in str(summary)
+    ds = EchoDataset(collect_dir(out, "laptop", 0.0))
+    assert ds.meta["config"]["keep"] == "failures"
+    assert ds.episode_ids == [1] and ds.episodes.column("success").to_pylist() == [False]
+    again = collect(policy_run, ("laptop",), (0.0,), 2, 2000, out, max_frames=30, keep="failures", progress=False)
+    assert (again.stored, again.skipped, again.successes_dropped) == (0, 1, 1)  # the success is rolled out again
+    with pytest.raises(ValueError, match="--keep: unknown choice 'some'; choose from all, failures"):
+        collect(policy_run, ("laptop",), (0.0,), 2, 2000, out, keep="some", progress=False)
