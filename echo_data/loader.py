@@ -76,6 +76,8 @@ def split_episodes(roots: Sequence[Path | str], holdout: float) -> tuple[Episode
     train, held = [], []
     for root in roots:
         ids = sorted(EchoDataset(root).episode_ids)
+        if not ids:
+            raise DatasetError(root, "holds no episodes", "leave it out of the datasets given")
         n_held = math.ceil(holdout * len(ids))
         if len(ids) - n_held < 1 or (holdout > 0 and n_held < 1):
             raise DatasetError(root, f"{len(ids)} episode(s) cannot be split into training and held-out episodes",

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from echo_data.api import EchoDataset
 from echo_data.sim import DEFAULT_MAX_FRAMES
 from echo_data.sim.demo import demo_seed, keystep_arrays, state_arrays
 from echo_data.sim.env import WristEnv
@@ -196,6 +197,7 @@ class CollectSummary:
     keysteps: int = 0
     physics_errors: int = 0
     off_plan_mm: list[float] = field(default_factory=list)  # per relabelled keystep (_segment_end_off_plan_mm)
+    empty: list[str] = field(default_factory=list)  # datasets left with no episode (every rollout kept out)
     seconds: float = 0.0
 
     def __str__(self) -> str:
@@ -203,8 +205,9 @@ class CollectSummary:
                if self.off_plan_mm else "")
         errors = f", {self.physics_errors} stopped by MuJoCo (not stored)" if self.physics_errors else ""
         dropped = f" ({self.successes_dropped} not stored: --keep failures)" if self.successes_dropped else ""
+        empty = f"; no episode in {', '.join(self.empty)} (leave them out of training)" if self.empty else ""
         return (f"collected {self.stored} rollouts ({self.skipped} already there{errors}): {self.successes} "
-                f"successes{dropped}, {self.keysteps} relabelled keysteps{off}, in {self.seconds:.0f} s -> {self.out}")
+                f"successes{dropped}, {self.keysteps} relabelled keysteps{off}, in {self.seconds:.0f} s -> {self.out}{empty}")
 
 
 def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], episodes: int, seed: int, out: Path,
@@ -267,6 +270,8 @@ def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], epis
             env.close()
     for writer in writers.values():
         writer.finish()
+        if not EchoDataset(writer.root).episode_ids:
+            summary.empty.append(writer.root.name)
     summary.seconds = time.perf_counter() - started
     return summary
 

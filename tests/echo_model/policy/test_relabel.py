@@ -5,11 +5,13 @@ from typer.testing import CliRunner
 
 from cli.evaluate import app
 from echo_data.api import EchoDataset
+from echo_data.loader import split_episodes
 from echo_data.sensors.wrist import SensorSetup, WristSensors
 from echo_data.sim.demo import demo_seed, run_demo
 from echo_data.sim.env import FRAME_US, SUBSTEP_US, WristEnv
 from echo_data.sim.planner import Waypoint
 from echo_data.sim.tasks import make_task
+from echo_data.store.errors import DatasetError
 from echo_data.store.validate import validate_dataset
 from echo_model.policy.closed_loop import open_run
 from echo_model.policy.relabel import (RELABEL_RULES, PlanPath, RelabellingPilot, collect, collect_dir, planner_answer,
@@ -194,5 +196,10 @@ def test_collect_keep_failures_stores_only_the_episodes_that_did_not_succeed(pol
     assert ds.episode_ids == [1] and ds.episodes.column("success").to_pylist() == [False]
     again = collect(policy_run, ("laptop",), (0.0,), 2, 2000, out, max_frames=30, keep="failures", progress=False)
     assert (again.stored, again.skipped, again.successes_dropped) == (0, 1, 1)  # the success is rolled out again
+    everything = collect(policy_run, ("laptop",), (0.0,), 1, 2000, tmp_path / "won", max_frames=30, keep="failures",
+                         progress=False)
+    assert everything.stored == 0 and everything.empty == ["laptop_ev0"] and "no episode in laptop_ev0" in str(everything)
+    with pytest.raises(DatasetError, match="holds no episodes"):
+        split_episodes([collect_dir(tmp_path / "won", "laptop", 0.0)], 0.0)
     with pytest.raises(ValueError, match="--keep: unknown choice 'some'; choose from all, failures"):
         collect(policy_run, ("laptop",), (0.0,), 2, 2000, out, keep="some", progress=False)
