@@ -207,7 +207,8 @@ class CollectSummary:
         dropped = f" ({self.successes_dropped} not stored: --keep failures)" if self.successes_dropped else ""
         empty = f"; no episode in {', '.join(self.empty)} (leave them out of training)" if self.empty else ""
         return (f"collected {self.stored} rollouts ({self.skipped} already there{errors}): {self.successes} "
-                f"successes{dropped}, {self.keysteps} relabelled keysteps{off}, in {self.seconds:.0f} s -> {self.out}{empty}")
+                f"successes{dropped}, {self.keysteps} relabelled keysteps{off}, in {self.seconds:.0f} s -> "
+                f"{self.out}{empty}")
 
 
 def collect(run_path: Path, tasks: tuple[str, ...], evs: tuple[float, ...], episodes: int, seed: int, out: Path,

@@ -177,8 +177,7 @@ def test_collect_stores_relabelled_rollouts_that_resume_validate_and_train(polic
     assert bad.exit_code == 2 and "unknown task" in bad.output
 
 
-
-def test_collect_keep_failures_stores_only_the_episodes_that_did_not_succeed(policy_run, tmp_path, monkeypatch):  # noqa: F811
+def test_collect_keep_failures_stores_only_the_failed_episodes(policy_run, tmp_path, monkeypatch):  # noqa: F811
     import echo_model.policy.relabel as relabel
 
     def first_seed_succeeds(env, pilot, setup, seed, *args):
@@ -198,8 +197,9 @@ def test_collect_keep_failures_stores_only_the_episodes_that_did_not_succeed(pol
     assert (again.stored, again.skipped, again.successes_dropped) == (0, 1, 1)  # the success is rolled out again
     everything = collect(policy_run, ("laptop",), (0.0,), 1, 2000, tmp_path / "won", max_frames=30, keep="failures",
                          progress=False)
-    assert everything.stored == 0 and everything.empty == ["laptop_ev0"] and "no episode in laptop_ev0" in str(everything)
+    assert everything.stored == 0 and everything.empty == ["laptop_ev0"]
+    assert "no episode in laptop_ev0" in str(everything)
     with pytest.raises(DatasetError, match="holds no episodes"):
         split_episodes([collect_dir(tmp_path / "won", "laptop", 0.0)], 0.0)
-    with pytest.raises(ValueError, match="--keep: unknown choice 'some'; choose from all, failures"):
-        collect(policy_run, ("laptop",), (0.0,), 2, 2000, out, keep="some", progress=False)
+    bad = CliRunner().invoke(app, ["collect", str(policy_run), "--task", "laptop", "--keep", "some", "--out", str(out)])
+    assert bad.exit_code == 2 and "--keep: unknown choice 'some'; choose from all, failures" in bad.output
