@@ -5,7 +5,7 @@ from pathlib import Path
 
 import typer
 
-from cli import evaluate_collect, evaluate_policy
+from cli import evaluate_collect, evaluate_policy, evaluate_table
 from cli.common import user_errors
 
 app = typer.Typer(help="ECHO evaluation of trained runs.", no_args_is_help=True, add_completion=False,
@@ -41,3 +41,4 @@ def pretrain(
 
 evaluate_policy.register(app)
 evaluate_collect.register(app)
+evaluate_table.register(app)

@@ -192,7 +192,7 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
         rows += [(PLANNER_ROW, "planner", runs[0]), (f"{MEAN_ROW} ({runs[0].path.name})", "mean", runs[0])]
     table = table_rows(runs, config.pool_seeds) + [Row(label, (label,)) for label, _, _ in rows[len(runs):]]
     log_path = Path(log) if log is not None else out.with_suffix(".jsonl")
-    done = _read_log(log_path, seeds)
+    done = read_log(log_path, seeds)
     out.parent.mkdir(parents=True, exist_ok=True)
     todo = [(label, kind, run, task, float(ev), i) for task in config.tasks for label, kind, run in rows
             for ev in config.evs for i in range(config.episodes) if (label, task, float(ev), i) not in done]
@@ -246,7 +246,7 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
                        time.perf_counter() - started, physics_errors)
 
 
-def _read_log(path: Path, seeds: list[int]) -> dict[tuple, dict]:
+def read_log(path: Path, seeds: list[int]) -> dict[tuple, dict]:
     """Finished episodes by (row, task, ev, episode) whose seed is `seeds[episode]` (a log written with another
     --seed holds other episodes under the same indices); a last line cut short by a crash is ignored."""
     done = {}
