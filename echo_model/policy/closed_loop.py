@@ -239,11 +239,19 @@ def evaluate(run_paths: list[Path], config: EvalConfig, out: Path, device: str =
         bar.close()
         for env in envs.values():
             env.close()
-    out.write_text(markdown_table(done, table, config) + "\n")
-    write_csv(done, table, config, out.with_suffix(".csv"))
+    write_tables(done, table, config, out)
     total = len(rows) * len(config.tasks) * len(config.evs) * config.episodes
     return EvalSummary(out, len(rows), len(config.tasks) * len(config.evs), total, len(todo),
                        time.perf_counter() - started, physics_errors)
+
+
+def write_tables(done: dict[tuple, dict], rows: list[Row], config: EvalConfig, out: Path) -> str:
+    """Write the Markdown table `out` and the CSV beside it for `rows` from the logged episodes `done`; returns the
+    Markdown."""
+    text = markdown_table(done, rows, config)
+    out.write_text(text + "\n")
+    write_csv(done, rows, config, out.with_suffix(".csv"))
+    return text
 
 
 def read_log(path: Path, seeds: list[int]) -> dict[tuple, dict]:

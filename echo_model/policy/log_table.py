@@ -6,9 +6,9 @@ from __future__ import annotations
 import difflib
 from pathlib import Path
 
-from echo_model.policy.closed_loop import eval_seeds, read_log
+from echo_model.policy.closed_loop import eval_seeds, read_log, write_tables
 from echo_model.policy.eval_config import EvalConfig
-from echo_model.policy.success_table import Row, markdown_table, write_csv
+from echo_model.policy.success_table import Row
 
 
 def parse_row(spec: str) -> tuple[str, tuple[str, ...]]:
@@ -46,7 +46,4 @@ def write_log_tables(log: Path, specs: list[tuple[str, tuple[str, ...]]], layout
     done = read_log(Path(log), eval_seeds(layout))
     rows = log_rows(done, specs)
     out.parent.mkdir(parents=True, exist_ok=True)
-    text = markdown_table(done, rows, layout)
-    out.write_text(text + "\n")
-    write_csv(done, rows, layout, out.with_suffix(".csv"))
-    return text
+    return write_tables(done, rows, layout, out)
