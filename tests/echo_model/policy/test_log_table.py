@@ -55,3 +55,10 @@ def test_unknown_runs_and_bad_rows_are_named(tmp_path):
     assert missing.exit_code == 2 and "no such evaluation log" in missing.output
     with pytest.raises(ValueError, match="write NAME=RUN"):
         parse_row("a=")
+    with open(log, "a") as f:  # the same run evaluated again with another setting: its name alone is ambiguous
+        f.write("\n" + json.dumps({"row": "a-s0 (rgb, step 3, noise x0)", "task": "laptop", "ev": -4.0, "episode": 0,
+                                   "seed": eval_seeds(LAYOUT)[0], "success": True}) + "\n")
+    with pytest.raises(ValueError, match=r"the log holds 'a-s0' as 'a-s0 \(rgb, step 3\)', 'a-s0 \(rgb, step 3, no"):
+        write_log_tables(log, [parse_row("a-s0")], LAYOUT, tmp_path / "t.md")
+    text = write_log_tables(log, [parse_row("a=a-s0 (rgb, step 3)")], LAYOUT, tmp_path / "t.md")
+    assert "| a | 75 | 25 | 50.0 [" in text
